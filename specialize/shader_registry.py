@@ -1,0 +1,20 @@
+"""The UsdShade shader ids Lightspeed can lower to its shading IR.
+
+DESIGN.md section 3.2: each node's implementation is written once, in the IR
+(`specialize/usdshade_nodes.py`).  The scene sync consults this list to report
+unsupported shader prims by path without knowing how the nodes are built.
+"""
+from __future__ import annotations
+
+PRIMVAR_READER_IDS = frozenset(
+    f"UsdPrimvarReader_{t}"
+    for t in ("float", "float2", "float3", "float4", "int", "normal", "point", "vector")
+)
+
+SUPPORTED_SHADER_IDS = frozenset(
+    {"UsdPreviewSurface", "UsdUVTexture", "UsdTransform2d"} | PRIMVAR_READER_IDS
+)
+
+
+def is_supported_shader(shader_id: str) -> bool:
+    return shader_id in SUPPORTED_SHADER_IDS
