@@ -1,0 +1,444 @@
+"""Built-in operations of the shading IR: their types and numpy semantics.
+
+Paper section 3.1.1: "built-in functions are not represented in the source
+code; the analysis engine uses a priori knowledge of their implementation".
+Each `Builtin` records that knowledge once:
+
+* ``result_type`` - the type rule used when IR is built;
+* ``evaluate`` - the numpy implementation over arrays of shading points (the
+  interpreter calls it; a later GLSL back-end must match it to float32);
+* ``derivative`` - a forward-mode rule, so texture footprints can be derived
+  for any texture-coordinate expression (RSL's Du/Dv, paper section 3.2.2);
+* ``context`` - evaluated through the renderer (textures, ray-cast shadows,
+  surface derivatives) rather than as pure maths;
+* ``cache_required`` - no GPU implementation exists: the specializing compiler
+  must force the call static (paper section 3.1.3).  Shadows are not cache
+  required: the preview substitutes shadow maps for the ray cast.
+
+Semantics are chosen to be total over finite input: normalising a zero vector
+gives zero, square roots and arc-cosines clamp their domain, `pow` of a
+negative base is real for integral exponents and 0 otherwise.  Division follows IEEE (shaders guard it, as in RSL); the
+interpreter reports any non-finite output instead of letting it reach a pixel.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .ir import (BOOL, COLOR, FLOAT, FLOAT2, FLOAT3, FLOAT4, INT, MATRIX, NORMAL, POINT,
+                 STRING, TRIPLES, VECTOR, Expr, IRType)
+
+
+@dataclass(frozen=True)
+class Builtin:
+    name: str
+    result_type: Callable[[Sequence[Expr]], IRType]
+    evaluate: Callable | None = None
+    derivative: Callable | None = None
+    context: bool = False
+    cache_required: bool = False
+    doc: str = ""
+
+
+BUILTINS: dict[str, Builtin] = {}
+
+
+def _register(name: str, result_type, evaluate=None, derivative=None, **kw) -> None:
+    BUILTINS[name] = Builtin(name, result_type, evaluate, derivative, **kw)
+
+
+# --------------------------------------------------------------------------
+# Type rules
+# --------------------------------------------------------------------------
+
+def _fixed(t: IRType):
+    return lambda args: t
+
+
+def _same_as(i: int):
+    return lambda args: args[i].type
+
+
+def _arith_type(args: Sequence[Expr]) -> IRType:
+    a, b = args[0].type, args[1].type
+    if a.kind == "string" or b.kind == "string":
+        raise TypeError("arithmetic on strings")
+    if a.width == 1 and b.width == 1:
+        return FLOAT if FLOAT.kind in (a.kind, b.kind) else INT
+    if a.width == 1:
+        return b
+    if b.width == 1:
+        return a
+    if a.width != b.width:
+        raise TypeError(f"arithmetic between {a} and {b}")
+    if a == POINT and b == POINT:
+        return VECTOR
+    if a == FLOAT3:
+        return b
+    return a
+
+
+def _widest(args: Sequence[Expr]) -> IRType:
+    result = args[0].type
+    for a in args[1:]:
+        if a.type.width > result.width or (a.type.width == result.width and result == FLOAT3):
+            result = a.type
+    return FLOAT if result.kind in ("int", "bool") and result.width == 1 else result
+
+
+# --------------------------------------------------------------------------
+# Shape helpers: the component axis is last, width-1 values have none.
+# --------------------------------------------------------------------------
+
+def _lift(values: Sequence[np.ndarray], types: Sequence[IRType], width: int):
+    """Give width-1 operands a trailing axis when mixed with wider ones."""
+    if width == 1:
+        return [np.asarray(v) for v in values]
+    return [np.asarray(v)[..., None] if t.width == 1 else np.asarray(v)
+            for v, t in zip(values, types)]
+
+
+def _elementwise(fn):
+    def evaluate(values, types):
+        width = max(t.width for t in types)
+        return fn(*_lift(values, types, width))
+    return evaluate
+
+
+def _f32(x):
+    return np.asarray(x, dtype=np.float32)
+
+
+def _safe_pow(a, b):
+    """Real power where it is defined: a negative base with an integral
+    exponent keeps its sign, other negative bases give 0 (not NaN)."""
+    a = np.asarray(a, dtype=np.float32)
+    b = np.asarray(b, dtype=np.float32)
+    integral = np.floor(b) == b
+    magnitude = np.power(np.where(a == 0, 1.0, np.abs(a)), b)
+    odd = integral & (np.mod(np.abs(b), 2.0) == 1.0)
+    signed = np.where((a < 0) & odd, -magnitude, magnitude)
+    result = np.where(a > 0, magnitude, np.where((a < 0) & integral, signed, 0.0))
+    zero = np.where(b == 0, 1.0, np.where(b > 0, 0.0, np.inf))
+    return np.where(a == 0, zero, result).astype(np.float32)
+
+
+def _smoothstep(e0, e1, x):
+    width = e1 - e0
+    degenerate = width == 0
+    t = np.clip((x - e0) / np.where(degenerate, 1.0, width), 0.0, 1.0)
+    smooth = t * t * (3.0 - 2.0 * t)
+    return np.where(degenerate, (x >= e0).astype(np.float32), smooth).astype(np.float32)
+
+
+def _dot(a, b):
+    # Explicit component sums: a reduction over a length-3 axis is ~6x slower.
+    a, b = np.asarray(a, np.float32), np.asarray(b, np.float32)
+    total = a[..., 0] * b[..., 0]
+    for i in range(1, max(a.shape[-1], b.shape[-1])):
+        total = total + a[..., i] * b[..., i]
+    return total
+
+
+def _length(v):
+    return np.sqrt(_dot(v, v)).astype(np.float32)
+
+
+def _normalize(v):
+    v = np.asarray(v, dtype=np.float32)
+    n = _length(v)[..., None]
+    return np.where(n > 0, v / np.where(n > 0, n, 1.0), 0.0).astype(np.float32)
+
+
+def _cross(a, b):
+    a, b = np.broadcast_arrays(np.asarray(a, np.float32), np.asarray(b, np.float32))
+    return np.cross(a, b).astype(np.float32)
+
+
+def _faceforward(n, i, nref):
+    flip = _dot(nref, i) < 0
+    return np.where(flip[..., None], n, -np.asarray(n)).astype(np.float32)
+
+
+def _reflect(i, n):
+    return (np.asarray(i) - 2.0 * _dot(n, i)[..., None] * np.asarray(n)).astype(np.float32)
+
+
+def _component(v, i):
+    return np.asarray(v)[..., int(i)]
+
+
+def _make(*parts):
+    parts = np.broadcast_arrays(*[np.asarray(p, dtype=np.float32) for p in parts])
+    return np.stack(parts, axis=-1)
+
+
+def _select(c, a, b, types):
+    c, a, b = np.asarray(c), np.asarray(a), np.asarray(b)
+    if a.ndim > c.ndim and types[1].width > 1:
+        c = c[..., None]
+    return np.where(c, a, b)
+
+
+def _transform_point(m, p):
+    m = np.asarray(m, dtype=np.float64).reshape(*np.shape(m)[:-1], 4, 4)
+    p = np.asarray(p, dtype=np.float64)
+    out = np.einsum("...i,...ij->...j", p, m[..., :3, :3]) + m[..., 3, :3]
+    return out.astype(np.float32)
+
+
+def _transform_vector(m, v):
+    m = np.asarray(m, dtype=np.float64).reshape(*np.shape(m)[:-1], 4, 4)
+    return np.einsum("...i,...ij->...j", np.asarray(v, np.float64), m[..., :3, :3]).astype(np.float32)
+
+
+def _transform_normal(m, n):
+    """Normals transform by the inverse transpose (row-vector convention)."""
+    m = np.asarray(m, dtype=np.float64).reshape(*np.shape(m)[:-1], 4, 4)[..., :3, :3]
+    inv_t = np.swapaxes(np.linalg.inv(m), -1, -2)
+    return np.einsum("...i,...ij->...j", np.asarray(n, np.float64), inv_t).astype(np.float32)
+
+
+def _matrix_inverse(m):
+    m = np.asarray(m, dtype=np.float64).reshape(*np.shape(m)[:-1], 4, 4)
+    return np.linalg.inv(m).reshape(*m.shape[:-2], 16).astype(np.float32)
+
+
+# Integer hashing shared bit-for-bit with the GPU back-end (PCG output step).
+def _pcg_hash(x):
+    x = np.asarray(x).astype(np.uint32)
+    with np.errstate(over="ignore"):
+        state = x * np.uint32(747796405) + np.uint32(2891336453)
+        word = ((state >> ((state >> np.uint32(28)) + np.uint32(4))) ^ state) * np.uint32(277803737)
+        return (word >> np.uint32(22)) ^ word
+
+
+def _hash(seed, salt):
+    with np.errstate(over="ignore"):
+        mixed = np.asarray(seed).astype(np.uint32) ^ (_pcg_hash(np.asarray(salt).astype(np.uint32))
+                                                     * np.uint32(0x9E3779B9))
+    return _pcg_hash(mixed).astype(np.int64)
+
+
+def hash_u32(seed, salt) -> np.ndarray:
+    """The IR's integer hash, for renderers that must seed shading points the
+    same way everywhere (reference render and bake)."""
+    return _hash(seed, salt)
+
+
+def _radical_inverse_2(k):
+    x = np.asarray(k).astype(np.uint32)
+    x = ((x << np.uint32(16)) | (x >> np.uint32(16)))
+    x = ((x & np.uint32(0x55555555)) << np.uint32(1)) | ((x & np.uint32(0xAAAAAAAA)) >> np.uint32(1))
+    x = ((x & np.uint32(0x33333333)) << np.uint32(2)) | ((x & np.uint32(0xCCCCCCCC)) >> np.uint32(2))
+    x = ((x & np.uint32(0x0F0F0F0F)) << np.uint32(4)) | ((x & np.uint32(0xF0F0F0F0)) >> np.uint32(4))
+    x = ((x & np.uint32(0x00FF00FF)) << np.uint32(8)) | ((x & np.uint32(0xFF00FF00)) >> np.uint32(8))
+    return (x.astype(np.float64) * (1.0 / 4294967296.0)).astype(np.float32)
+
+
+def _sample_2d(seed, k, count, salt):
+    """Stratified 2-D sample k of `count`: a Hammersley point set rotated per
+    shading point (Cranley-Patterson), so each point's `count` samples are
+    stratified and different points decorrelate."""
+    h1 = _hash(seed, salt)
+    h2 = _pcg_hash(h1)
+    rot = np.stack([(np.asarray(h1).astype(np.uint32) >> np.uint32(8)).astype(np.float32) / 16777216.0,
+                    (np.asarray(h2).astype(np.uint32) >> np.uint32(8)).astype(np.float32) / 16777216.0],
+                   axis=-1)
+    k = np.asarray(k)
+    count = np.maximum(np.asarray(count), 1)
+    base = np.stack(np.broadcast_arrays(((k + 0.5) / count).astype(np.float32),
+                                        _radical_inverse_2(k)), axis=-1)
+    u = base + rot
+    return (u - np.floor(u)).astype(np.float32)
+
+
+def _luminance(c):
+    return (np.asarray(c) @ np.array([0.2126, 0.7152, 0.0722], np.float32)).astype(np.float32)
+
+
+def _blackbody(t):
+    from .blackbody import blackbody_rgb
+    return np.asarray(blackbody_rgb(np.asarray(t, np.float32)), np.float32)
+
+
+# --------------------------------------------------------------------------
+# Forward-mode derivative rules: fn(values, derivs, types) -> derivative
+# --------------------------------------------------------------------------
+
+def _d_add(v, d, t):
+    w = max(x.width for x in t)
+    a, b = _lift(d, t, w)
+    return a + b
+
+
+def _d_sub(v, d, t):
+    w = max(x.width for x in t)
+    a, b = _lift(d, t, w)
+    return a - b
+
+
+def _d_mul(v, d, t):
+    w = max(x.width for x in t)
+    a, b = _lift(v, t, w)
+    da, db = _lift(d, t, w)
+    return da * b + a * db
+
+
+def _d_div(v, d, t):
+    w = max(x.width for x in t)
+    a, b = _lift(v, t, w)
+    da, db = _lift(d, t, w)
+    safe_b = np.where(b == 0, 1.0, b)
+    return (da * b - a * db) / (safe_b * safe_b)
+
+
+def _d_component(v, d, t):
+    return np.asarray(d[0])[..., int(v[1])]
+
+
+def _d_make(v, d, t):
+    return _make(*d)
+
+
+def _d_chain(fprime):
+    return lambda v, d, t: fprime(np.asarray(v[0])) * np.asarray(d[0])
+
+
+def _d_mix(v, d, t):
+    w = max(x.width for x in t)
+    a, b, s = _lift(v, t, w)
+    da, db, ds = _lift(d, t, w)
+    return da * (1 - s) + db * s + (b - a) * ds
+
+
+def _d_select(v, d, t):
+    return _select(v[0], d[1], d[2], t)
+
+
+def _d_first(v, d, t):
+    return np.asarray(d[0])
+
+
+# --------------------------------------------------------------------------
+# The table
+# --------------------------------------------------------------------------
+
+_register("add", _arith_type, _elementwise(np.add), _d_add)
+_register("sub", _arith_type, _elementwise(np.subtract), _d_sub)
+_register("mul", _arith_type, _elementwise(np.multiply), _d_mul)
+_register("div", _arith_type, _elementwise(np.divide), _d_div)  # IEEE: shaders guard
+_register("neg", _same_as(0), lambda v, t: -np.asarray(v[0]), lambda v, d, t: -np.asarray(d[0]))
+_register("pow", _arith_type, _elementwise(_safe_pow))
+_register("mod", _arith_type, _elementwise(lambda a, b: a - b * np.floor(a / np.where(b == 0, 1, b))))
+for _name, _fn in (("lt", np.less), ("le", np.less_equal), ("gt", np.greater),
+                   ("ge", np.greater_equal), ("eq", np.equal), ("ne", np.not_equal)):
+    _register(_name, _fixed(BOOL), _elementwise(_fn))
+_register("and", _fixed(BOOL), _elementwise(np.logical_and))
+_register("or", _fixed(BOOL), _elementwise(np.logical_or))
+_register("not", _fixed(BOOL), lambda v, t: np.logical_not(v[0]))
+_register("select", lambda a: a[1].type if a[1].type == a[2].type else _widest(a[1:]),
+          lambda v, t: _select(v[0], *_lift(v[1:], t[1:], max(x.width for x in t[1:])), t),
+          _d_select)
+
+_unary_math = {
+    "abs": (np.abs, lambda x: np.sign(x)),
+    "sign": (np.sign, lambda x: np.zeros_like(x)),
+    "floor": (np.floor, lambda x: np.zeros_like(x)),
+    "ceil": (np.ceil, lambda x: np.zeros_like(x)),
+    "fract": (lambda x: x - np.floor(x), lambda x: np.ones_like(x)),
+    "sqrt": (lambda x: np.sqrt(np.maximum(x, 0)), lambda x: 0.5 / np.sqrt(np.maximum(x, 1e-30))),
+    "exp": (np.exp, np.exp),
+    "exp2": (np.exp2, lambda x: np.exp2(x) * np.log(2.0)),
+    "log": (lambda x: np.log(np.maximum(x, 1e-30)), lambda x: 1.0 / np.maximum(x, 1e-30)),
+    "log2": (lambda x: np.log2(np.maximum(x, 1e-30)), lambda x: 1.0 / (np.maximum(x, 1e-30) * np.log(2.0))),
+    "sin": (np.sin, np.cos),
+    "cos": (np.cos, lambda x: -np.sin(x)),
+    "tan": (np.tan, lambda x: 1.0 / np.cos(x) ** 2),
+    "asin": (lambda x: np.arcsin(np.clip(x, -1, 1)), None),
+    "acos": (lambda x: np.arccos(np.clip(x, -1, 1)), None),
+    "radians": (np.radians, lambda x: np.full_like(x, np.pi / 180.0)),
+    "degrees": (np.degrees, lambda x: np.full_like(x, 180.0 / np.pi)),
+}
+for _name, (_fn, _fp) in _unary_math.items():
+    _register(_name, lambda a: FLOAT if a[0].type.width == 1 else a[0].type,
+              (lambda f: lambda v, t: _f32(f(np.asarray(v[0], np.float32))))(_fn),
+              _d_chain(_fp) if _fp is not None else None)
+
+_register("atan2", _fixed(FLOAT), lambda v, t: _f32(np.arctan2(v[0], v[1])))
+_register("min", _widest, _elementwise(np.minimum))
+_register("max", _widest, _elementwise(np.maximum))
+_register("clamp", _same_as(0), _elementwise(lambda x, lo, hi: np.minimum(np.maximum(x, lo), hi)),
+          lambda v, d, t: np.asarray(d[0]) * ((np.asarray(v[0]) >= v[1]) & (np.asarray(v[0]) <= v[2])))
+_register("saturate", _same_as(0), lambda v, t: np.clip(v[0], 0.0, 1.0))
+_register("mix", _widest, _elementwise(lambda a, b, s: a * (1 - s) + b * s), _d_mix)
+_register("step", _fixed(FLOAT), _elementwise(lambda e, x: (x >= e).astype(np.float32)))
+_register("smoothstep", _fixed(FLOAT), _elementwise(_smoothstep))
+
+_register("dot", _fixed(FLOAT), lambda v, t: _dot(v[0], v[1]))
+_register("cross", _same_as(0), lambda v, t: _cross(v[0], v[1]))
+_register("length", _fixed(FLOAT), lambda v, t: _length(v[0]))
+_register("normalize", _same_as(0), lambda v, t: _normalize(v[0]), _d_first)
+_register("faceforward", _same_as(0), lambda v, t: _faceforward(*v))
+_register("reflect", _same_as(0), lambda v, t: _reflect(*v))
+_register("luminance", _fixed(FLOAT), lambda v, t: _luminance(v[0]))
+_register("component", _fixed(FLOAT), lambda v, t: _component(*v), _d_component)
+_register("make_float2", _fixed(FLOAT2), lambda v, t: _make(*v), _d_make)
+_register("make_float3", _fixed(FLOAT3), lambda v, t: _make(*v), _d_make)
+_register("make_color", _fixed(COLOR), lambda v, t: _make(*v), _d_make)
+_register("make_vector", _fixed(VECTOR), lambda v, t: _make(*v), _d_make)
+_register("make_point", _fixed(POINT), lambda v, t: _make(*v), _d_make)
+_register("make_normal", _fixed(NORMAL), lambda v, t: _make(*v), _d_make)
+_register("make_float4", _fixed(FLOAT4), lambda v, t: _make(*v), _d_make)
+for _target in (COLOR, VECTOR, POINT, NORMAL, FLOAT3):
+    # Re-interpret a triple (or splat a float) as another role; free at run time.
+    _register(f"to_{_target.name}", _fixed(_target),
+              lambda v, t: (np.repeat(np.asarray(v[0], np.float32)[..., None], 3, -1)
+                            if t[0].width == 1 else np.asarray(v[0], np.float32)),
+              lambda v, d, t: (np.repeat(np.asarray(d[0])[..., None], 3, -1)
+                               if t[0].width == 1 else np.asarray(d[0])))
+_register("to_float", _fixed(FLOAT), lambda v, t: np.asarray(v[0]).astype(np.float32), _d_first)
+_register("to_int", _fixed(INT), lambda v, t: np.trunc(np.asarray(v[0])).astype(np.int64))
+_register("xyz", _fixed(FLOAT3), lambda v, t: np.asarray(v[0])[..., :3],
+          lambda v, d, t: np.asarray(d[0])[..., :3])
+_register("xy", _fixed(FLOAT2), lambda v, t: np.asarray(v[0])[..., :2],
+          lambda v, d, t: np.asarray(d[0])[..., :2])
+
+_register("transform_point", _fixed(POINT), lambda v, t: _transform_point(v[0], v[1]))
+_register("transform_vector", _fixed(VECTOR), lambda v, t: _transform_vector(v[0], v[1]))
+_register("transform_normal", _fixed(NORMAL), lambda v, t: _transform_normal(v[0], v[1]))
+_register("matrix_inverse", _fixed(MATRIX), lambda v, t: _matrix_inverse(v[0]))
+
+_register("hash", _fixed(INT), lambda v, t: _hash(v[0], v[1]))
+# Sample positions are not functions of screen position: no texture footprint.
+_register("sample_2d", _fixed(FLOAT2), lambda v, t: _sample_2d(*v),
+          lambda v, d, t: np.zeros(np.shape(_sample_2d(*v)), np.float32),
+          doc="sample_2d(seed, k, K, salt): stratified sample k of K in [0,1)^2")
+_register("blackbody", _fixed(COLOR), lambda v, t: _blackbody(v[0]),
+          doc="UsdLux blackbody colour (UsdLuxBlackbodyTemperatureAsRgb)")
+
+# Built-ins the renderer implements (the interpreter routes them to the
+# shading context).  Arguments that must be compile-time constants: strings.
+_register("texture", _fixed(FLOAT4), context=True,
+          doc="texture(file, st, wrapS, wrapT, sourceColorSpace, fallback) -> rgba; "
+              "the footprint comes from the derivatives of st")
+_register("texture_valid", _fixed(BOOL), context=True,
+          doc="texture_valid(file): the file could be read (else UsdUVTexture's fallback)")
+_register("surface_tangent", _fixed(VECTOR), context=True,
+          doc="surface_tangent(varname, axis): dP/d(primvar[axis]) on the triangle")
+_register("shadow", _fixed(FLOAT), context=True,
+          doc="shadow(P, P_light) -> transmission from P to a point on the current light")
+_register("shadow_dir", _fixed(FLOAT), context=True,
+          doc="shadow_dir(P, L) -> transmission from P towards direction L (distant, dome)")
+_register("ies", _fixed(FLOAT), context=True,
+          doc="ies(file, direction_light_space, angleScale, normalize) -> profile factor")
+_register("environment", _fixed(COLOR), context=True,
+          doc="environment(file, direction_dome_space) -> lat-long radiance")
+_register("environment_sample", _fixed(FLOAT4), context=True,
+          doc="environment_sample(file, u) -> (direction_dome_space, pdf) importance sampled")
+_register("environment_pdf", _fixed(FLOAT), context=True,
+          doc="environment_pdf(file, direction_dome_space) -> solid-angle density")
+
+CONTEXT_BUILTINS = frozenset(name for name, b in BUILTINS.items() if b.context)

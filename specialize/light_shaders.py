@@ -1,0 +1,461 @@
+"""UsdLux lights as shading-IR programs (the paper's light shaders, 3.2.3).
+
+Lights are not specialized: they are translated whole, and run inside the
+surface's light loop.  A light program computes, for shading point ``P`` and
+light sample ``k`` of ``K``:
+
+* ``L``  - the unit direction from ``P`` towards the sampled point on the light;
+* ``Cl`` - the sample's contribution ``Le(x, -L) / (pdf(L) K)`` times the
+  shadow transmission, so the surface's sum over samples of
+  ``f(L) Cl (N.L)`` estimates the reflected radiance;
+* ``light_diffuse`` / ``light_specular`` - the UsdLux lobe multipliers.
+
+Semantics (DESIGN.md section 4, the usdLux schema of usd-core 26.11):
+``Le = intensity * 2^exposure * color * blackbody(colorTemperature)`` when
+colour temperature is enabled, divided by the light's world-space area when
+``normalize`` is on (distant lights: by ``pi sin^2(theta_max)``, or
+``(2 - sin^2) pi`` beyond a hemisphere; dome lights ignore it).  Area lights
+emit along their local -Z (rect, disk) or outwards (sphere, cylinder);
+ShapingAPI multiplies by ``mix(focusTint, 1, |e.axis|^focus)``, the cone
+``1 - smoothstep(theta_off, cutoff (1 - softness), cutoff)`` and the IES
+profile; ShadowAPI tints the shadowed part: ``Cl *= mix(shadow:color, 1, T)``.
+
+Sampling: spheres by the solid angle they subtend (uniform cone), rect, disk
+and cylinder by area, distant lights over their angular cone, the dome by its
+texture's importance (or cosine-weighted about the normal when untextured).
+Samples are stratified per shading point (`sample_2d`), seeded by the
+point's ``seed`` and the light's index, so results are reproducible.
+
+Edge choices the schema leaves open, made here: ``treatAsPoint`` keeps the
+sphere's power (radiant intensity ``Le pi r^2``) at a point; ``treatAsLine``
+keeps the cylinder's (``Le 2 r`` per unit length, times the sine to the axis);
+a distant light of angle 0 delivers irradiance ``Le`` along its axis; a point
+inside a sphere light receives nothing from it.
+"""
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from . import ir
+from .diagnostics import Diagnostics
+from .ir import BOOL, COLOR, FLOAT, MATRIX, STRING, Expr
+from .ir_builder import (ProgramBuilder, call, color, dot, mix, normalize, saturate, select,
+                         smoothstep, sqrt, vector, vmax, vmin)
+
+TWO_PI = 2.0 * math.pi
+TINY = 1e-20
+
+COMMON_INPUTS = {
+    "intensity": (FLOAT, 1.0), "exposure": (FLOAT, 0.0), "color": (COLOR, (1.0, 1.0, 1.0)),
+    "enableColorTemperature": (BOOL, False), "colorTemperature": (FLOAT, 6500.0),
+    "normalize": (BOOL, False), "diffuse": (FLOAT, 1.0), "specular": (FLOAT, 1.0),
+    "shadow:enable": (BOOL, True), "shadow:color": (COLOR, (0.0, 0.0, 0.0)),
+}
+TYPE_INPUTS = {
+    "sphere": {"radius": (FLOAT, 0.5)},
+    "rect": {"width": (FLOAT, 1.0), "height": (FLOAT, 1.0), "texture:file": (STRING, "")},
+    "disk": {"radius": (FLOAT, 0.5)},
+    "cylinder": {"length": (FLOAT, 1.0), "radius": (FLOAT, 0.5)},
+    "distant": {"angle": (FLOAT, 0.53)},
+    "dome": {"texture:file": (STRING, "")},
+}
+SHAPING_INPUTS = {
+    "shaping:focus": (FLOAT, 0.0), "shaping:focusTint": (COLOR, (0.0, 0.0, 0.0)),
+    "shaping:cone:angle": (FLOAT, 90.0), "shaping:cone:softness": (FLOAT, 0.0),
+    "shaping:ies:file": (STRING, ""), "shaping:ies:angleScale": (FLOAT, 0.0),
+    "shaping:ies:normalize": (BOOL, False),
+}
+IGNORED_SHADOW_INPUTS = {"shadow:distance": -1.0, "shadow:falloff": -1.0,
+                         "shadow:falloffGamma": 1.0}
+
+TRANSFORM_PARAMS = ("light_to_world", "world_to_light")
+
+
+@dataclass
+class LightProgram:
+    """One light lowered to IR: the sampling program, the dome's background
+    program (radiance seen along a camera ray), the parameter values to bind,
+    and how many samples the light loop takes of it."""
+
+    path: str
+    type: str
+    program: ir.Program
+    bindings: dict[str, Any]
+    samples: int
+    background: ir.Program | None = None
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+
+def uniform_name(usd_name: str) -> str:
+    return re.sub(r"[^0-9A-Za-z_]", "_", usd_name)
+
+
+def lower_light(light: Any, samples: int = 4, diagnostics: Diagnostics | None = None) -> LightProgram:
+    """Lower a light shaped like `bake.scene.Light` to a `LightProgram`.
+
+    ``samples`` is the number of samples per shading point for lights with
+    extent; lights that are points or parallel take one.
+    """
+    diagnostics = diagnostics if diagnostics is not None else Diagnostics()
+    if light.type not in TYPE_INPUTS:
+        raise ValueError(f"{light.path}: unknown light type {light.type!r}")
+    declared = dict(COMMON_INPUTS)
+    declared.update(TYPE_INPUTS[light.type])
+    if light.has_shaping and light.type != "dome":
+        declared.update(SHAPING_INPUTS)
+    for name, default in IGNORED_SHADOW_INPUTS.items():
+        value = light.params.get(name)
+        if value is not None and float(value) != default:
+            diagnostics.warn("unsupported-input", light.param_paths.get(name, light.path),
+                             f"{name} is not supported and is ignored")
+    if light.type == "dome":
+        fmt = str(light.params.get("texture:format", "automatic"))
+        if fmt not in ("automatic", "latlong"):
+            diagnostics.warn("unsupported-input", light.param_paths.get("texture:format", light.path),
+                             f"dome texture format {fmt!r} is not supported; read as latlong")
+
+    bindings = {}
+    for name, (t, default) in declared.items():
+        bindings[uniform_name(name)] = _binding_value(light.params.get(name, default), t)
+    matrix = np.asarray(light.transform, dtype=np.float64).reshape(4, 4)
+    bindings["light_to_world"] = matrix.reshape(16).astype(np.float32)
+    bindings["world_to_light"] = np.linalg.inv(matrix).reshape(16).astype(np.float32)
+
+    point_like = ((light.type == "sphere" and bool(light.params.get("treatAsPoint", False)))
+                  or (light.type == "cylinder" and bool(light.params.get("treatAsLine", False))))
+    count = 1 if point_like and light.type == "sphere" else max(1, int(samples))
+
+    b = ProgramBuilder(f"{light.path}:light", "light", source=light.path)
+    params = {name: b.param(uniform_name(name), t, bindings[uniform_name(name)],
+                            light.param_paths.get(name, f"{light.path}.inputs:{name}"))
+              for name, (t, _) in declared.items()}
+    to_world = b.param("light_to_world", MATRIX, bindings["light_to_world"], f"{light.path}.xformOp")
+    to_light = b.param("world_to_light", MATRIX, bindings["world_to_light"], f"{light.path}.xformOp")
+    frame = _LightFrame(to_world, to_light)
+    builder = _SAMPLERS[light.type]
+    builder(b, params, frame, light, point_like)
+    program = b.build()
+
+    background = None
+    if light.type == "dome":
+        bg = ProgramBuilder(f"{light.path}:background", "light", source=light.path)
+        bparams = {name: bg.param(uniform_name(name), t, bindings[uniform_name(name)],
+                                  light.param_paths.get(name, f"{light.path}.inputs:{name}"))
+                   for name, (t, _) in declared.items()}
+        bframe = _LightFrame(bg.param("light_to_world", MATRIX, bindings["light_to_world"]),
+                             bg.param("world_to_light", MATRIX, bindings["world_to_light"]))
+        direction = _to_dome(bframe.to_local_dir(bg.global_("I")), light.dome_pole_axis)
+        radiance = _emitted_radiance(bparams, None) * _dome_texture(bparams, direction)
+        bg.output("Cl", radiance)
+        background = bg.build()
+    return LightProgram(light.path, light.type, program, bindings, count, background)
+
+
+def _binding_value(value: Any, t: ir.IRType) -> Any:
+    if t.kind == "string":
+        return "" if value is None else str(value)
+    if t.kind == "bool":
+        return bool(value)
+    if t.kind == "int":
+        return int(value)
+    array = np.asarray(value, dtype=np.float32).reshape(-1)
+    return float(array[0]) if t.width == 1 else tuple(float(v) for v in array[: t.width])
+
+
+@dataclass
+class _LightFrame:
+    to_world: Expr
+    to_local: Expr
+
+    def point(self, x, y, z) -> Expr:
+        return call("transform_point", self.to_world, call("make_point", x, y, z))
+
+    def direction(self, x, y, z) -> Expr:
+        return call("transform_vector", self.to_world, vector(x, y, z))
+
+    def normal(self, x, y, z) -> Expr:
+        return normalize(call("transform_normal", self.to_world, call("make_normal", x, y, z)))
+
+    def to_local_dir(self, v: Expr) -> Expr:
+        return normalize(call("transform_vector", self.to_local, v))
+
+    def axis(self) -> Expr:
+        """The primary axis, local -Z, in world space."""
+        return normalize(self.direction(0.0, 0.0, -1.0))
+
+    def scale(self, axis: int) -> Expr:
+        unit = [0.0, 0.0, 0.0]
+        unit[axis] = 1.0
+        return call("length", self.direction(*unit))
+
+
+# --------------------------------------------------------------------------
+# Shared pieces
+# --------------------------------------------------------------------------
+
+def _emitted_radiance(p: dict[str, Expr], size_factor: Expr | None) -> Expr:
+    """Le before shaping: intensity 2^exposure color [blackbody] [/ size]."""
+    le = p["color"] * (p["intensity"] * call("exp2", p["exposure"]))
+    le = select(p["enableColorTemperature"], le * call("blackbody", p["colorTemperature"]), le)
+    if size_factor is not None:
+        le = select(p["normalize"], le / vmax(size_factor, TINY), le)
+    return le
+
+
+def _shaping(p: dict[str, Expr], frame: _LightFrame, emission: Expr) -> Expr:
+    """ShapingAPI factor for emission direction ``emission`` (light towards P)."""
+    cos_off = dot(emission, frame.axis())
+    focus = call("pow", call("abs", cos_off), vmax(p["shaping:focus"], 0.0))
+    factor = mix(p["shaping:focusTint"], color(1.0), focus)
+    theta = call("acos", cos_off)
+    cutoff = call("radians", p["shaping:cone:angle"])
+    start = cutoff * (1.0 - saturate(p["shaping:cone:softness"]))
+    cone = 1.0 - smoothstep(start, cutoff, theta)
+    ies = call("ies", p["shaping:ies:file"], frame.to_local_dir(emission),
+               p["shaping:ies:angleScale"], p["shaping:ies:normalize"])
+    return factor * (cone * ies)
+
+
+def _sample(b: ProgramBuilder) -> Expr:
+    """Stratified u in [0,1)^2 for this point, sample index and light."""
+    salt = b.global_("light_index") * 7919.0 + 17.0
+    return call("sample_2d", b.global_("seed"), b.global_("light_sample"),
+                b.global_("light_sample_count"), call("to_int", salt))
+
+
+def _basis(w: Expr) -> tuple[Expr, Expr]:
+    """Two unit vectors completing ``w`` to an orthonormal frame (branchless,
+    Duff et al. 2017)."""
+    sign = select(w[2] >= 0.0, 1.0, -1.0)
+    a = -1.0 / (sign + w[2])
+    bb = w[0] * w[1] * a
+    t1 = vector(1.0 + sign * w[0] * w[0] * a, sign * bb, -sign * w[0])
+    t2 = vector(bb, sign + w[1] * w[1] * a, -w[1])
+    return t1, t2
+
+
+def _cone_direction(w: Expr, one_minus_cos_max: Expr, u: Expr) -> Expr:
+    """A direction uniform in solid angle within the cone about ``w``; the
+    1 - cos form keeps tiny cones (distant suns, far spheres) exact."""
+    omc = u[0] * one_minus_cos_max
+    cos_t = 1.0 - omc
+    sin_t = sqrt(omc * (2.0 - omc))
+    phi = TWO_PI * u[1]
+    t1, t2 = _basis(w)
+    return normalize(t1 * (sin_t * call("cos", phi)) + t2 * (sin_t * call("sin", phi)) + w * cos_t)
+
+
+def _finish(b: ProgramBuilder, p: dict[str, Expr], light_dir: Expr, cl: Expr,
+            shadow_target: Expr | None) -> None:
+    """Shadow the contribution and emit the light outputs."""
+    contribution = b.var("Cl", cl)
+    blocked = p["shadow:enable"] & (call("max", call("abs", contribution[0]),
+                                         call("max", call("abs", contribution[1]),
+                                              call("abs", contribution[2]))) > 0.0)
+    with b.if_(blocked):
+        if shadow_target is None:
+            transmission = call("shadow_dir", b.global_("P"), light_dir, b.global_("light_index"))
+        else:
+            transmission = call("shadow", b.global_("P"), shadow_target, b.global_("light_index"))
+        b.set(contribution, contribution.ref() * mix(p["shadow:color"], color(1.0), transmission))
+    b.output("L", light_dir)
+    b.output("Cl", contribution.ref())
+    b.output("light_diffuse", p["diffuse"])
+    b.output("light_specular", p["specular"])
+
+
+def _area_contribution(b, p, frame, light, sample_point, light_normal, area, one_sided=True):
+    """Contribution of an area sample at ``sample_point`` with emitting
+    normal ``light_normal``: Le cos_l A / (d^2 K)."""
+    to_light = b.var("to_light", sample_point - b.global_("P"))
+    dist2 = vmax(dot(to_light.ref(), to_light.ref()), TINY)
+    light_dir = b.var("Ldir", to_light.ref() / sqrt(dist2))
+    cos_l = dot(light_normal, -light_dir.ref())
+    le = _emitted_radiance(p, area)
+    if light.has_shaping:
+        le = le * _shaping(p, frame, -light_dir.ref())
+    count = call("to_float", b.global_("light_sample_count"))
+    cl = select(cos_l > 0.0, le * (cos_l * area / (dist2 * count)), color(0.0))
+    return light_dir.ref(), cl
+
+
+# --------------------------------------------------------------------------
+# Per-type samplers
+# --------------------------------------------------------------------------
+
+def _sphere(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool) -> None:
+    center = b.var("center", frame.point(0.0, 0.0, 0.0))
+    scale = call("pow", frame.scale(0) * frame.scale(1) * frame.scale(2), 1.0 / 3.0)
+    radius = b.var("radius", p["radius"] * scale)
+    area = 4.0 * math.pi * radius.ref() * radius.ref()
+    to_center = b.var("to_center", center.ref() - b.global_("P"))
+    dist2 = b.var("dist2", vmax(dot(to_center.ref(), to_center.ref()), TINY))
+    count = call("to_float", b.global_("light_sample_count"))
+    if point_like:
+        light_dir = normalize(to_center.ref())
+        le = _emitted_radiance(p, area)
+        if light.has_shaping:
+            le = le * _shaping(p, frame, -light_dir)
+        # Radiant intensity of the sphere (Le pi r^2) emitted from its centre.
+        cl = le * (math.pi * radius.ref() * radius.ref() / (dist2.ref() * count))
+        _finish(b, p, light_dir, cl, center.ref())
+        return
+    dist = sqrt(dist2.ref())
+    sin2 = vmin(radius.ref() * radius.ref() / dist2.ref(), 1.0)
+    omc = b.var("one_minus_cos", sin2 / (1.0 + sqrt(1.0 - sin2)))
+    w = to_center.ref() / dist
+    direction = b.var("direction", _cone_direction(w, omc.ref(), _sample(b)))
+    # Where the sampled ray meets the sphere: the shadow target.
+    along = dot(direction.ref(), to_center.ref())
+    disc = vmax(radius.ref() * radius.ref() - (dist2.ref() - along * along), 0.0)
+    hit = b.global_("P") + direction.ref() * (along - sqrt(disc))
+    le = _emitted_radiance(p, area)
+    if light.has_shaping:
+        le = le * _shaping(p, frame, -direction.ref())
+    outside = dist2.ref() > radius.ref() * radius.ref()
+    cl = select(outside, le * (TWO_PI * omc.ref() / count), color(0.0))
+    _finish(b, p, direction.ref(), cl, hit)
+
+
+def _rect(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool) -> None:
+    u = b.var("u", _sample(b))
+    width, height = p["width"], p["height"]
+    sample_point = frame.point((u[0] - 0.5) * width, (u[1] - 0.5) * height, 0.0)
+    area = call("length", call("cross", frame.direction(width, 0.0, 0.0),
+                               frame.direction(0.0, height, 0.0)))
+    light_dir, cl = _area_contribution(b, p, frame, light, sample_point,
+                                       frame.normal(0.0, 0.0, -1.0), area)
+    if str(light.params.get("texture:file", "") or ""):
+        # The texture's min corner sits at local (+X, +Y).
+        st = call("make_float2", 1.0 - u[0], 1.0 - u[1])
+        texel = call("texture", p["texture:file"], st, "clamp", "clamp", "auto",
+                     (1.0, 1.0, 1.0, 1.0))
+        cl = select(call("texture_valid", p["texture:file"]),
+                    cl * call("to_color", call("xyz", texel)), cl)
+    _finish(b, p, light_dir, cl, sample_point)
+
+
+def _disk(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool) -> None:
+    u = _sample(b)
+    # Shirley-Chiu concentric mapping keeps the strata compact on the disk.
+    a = b.var("a", 2.0 * u[0] - 1.0)
+    c = b.var("c", 2.0 * u[1] - 1.0)
+    use_a = call("abs", a.ref()) > call("abs", c.ref())
+    r = select(use_a, a.ref(), c.ref())
+    safe_a = select(call("abs", a.ref()) > 0.0, a.ref(), 1.0)
+    safe_c = select(call("abs", c.ref()) > 0.0, c.ref(), 1.0)
+    phi = select(use_a, (math.pi / 4.0) * (c.ref() / safe_a),
+                 (math.pi / 2.0) - (math.pi / 4.0) * (a.ref() / safe_c))
+    radius = p["radius"]
+    sample_point = frame.point(radius * r * call("cos", phi), radius * r * call("sin", phi), 0.0)
+    area = math.pi * radius * radius * call("length", call("cross", frame.direction(1.0, 0.0, 0.0),
+                                                           frame.direction(0.0, 1.0, 0.0)))
+    light_dir, cl = _area_contribution(b, p, frame, light, sample_point,
+                                       frame.normal(0.0, 0.0, -1.0), area)
+    _finish(b, p, light_dir, cl, sample_point)
+
+
+def _cylinder(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool) -> None:
+    u = b.var("u", _sample(b))
+    length, radius = p["length"], p["radius"]
+    along = (u[0] - 0.5) * length
+    sx, sy, sz = frame.scale(0), frame.scale(1), frame.scale(2)
+    area = TWO_PI * radius * length * sx * sqrt(sy * sz)
+    count = call("to_float", b.global_("light_sample_count"))
+    if point_like:
+        # A line light: each length element radiates Le * 2r * sin(angle to axis).
+        sample_point = frame.point(along, 0.0, 0.0)
+        to_light = b.var("to_light", sample_point - b.global_("P"))
+        dist2 = vmax(dot(to_light.ref(), to_light.ref()), TINY)
+        light_dir = b.var("Ldir", to_light.ref() / sqrt(dist2))
+        axis = normalize(frame.direction(1.0, 0.0, 0.0))
+        sin_axis = call("length", call("cross", light_dir.ref(), axis))
+        le = _emitted_radiance(p, area)
+        if light.has_shaping:
+            le = le * _shaping(p, frame, -light_dir.ref())
+        cl = le * (2.0 * radius * sqrt(sy * sz) * length * sx * sin_axis / (dist2 * count))
+        _finish(b, p, light_dir.ref(), cl, sample_point)
+        return
+    phi = TWO_PI * u[1]
+    cphi, sphi = call("cos", phi), call("sin", phi)
+    sample_point = frame.point(along, radius * cphi, radius * sphi)
+    light_dir, cl = _area_contribution(b, p, frame, light, sample_point,
+                                       frame.normal(0.0, cphi, sphi), area)
+    _finish(b, p, light_dir, cl, sample_point)
+
+
+def _distant(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool) -> None:
+    towards = b.var("towards", -frame.axis())
+    theta_max = b.var("theta_max", call("clamp", call("radians", p["angle"]) * 0.5, 0.0, math.pi))
+    sin_t = call("sin", theta_max.ref())
+    sin2 = sin_t * sin_t
+    size = select(theta_max.ref() <= math.pi / 2.0, sin2 * math.pi, (2.0 - sin2) * math.pi)
+    cos_t = call("cos", theta_max.ref())
+    # 1 - cos(theta) without cancellation for the sun's half a degree.
+    omc = select(cos_t > 0.0, sin2 / (1.0 + cos_t), 1.0 - cos_t)
+    count = call("to_float", b.global_("light_sample_count"))
+    le = _emitted_radiance(p, None)
+    direction = b.var("direction", towards.ref())
+    cl = b.var("cl", le / count)  # angle 0: irradiance Le along the axis
+    with b.if_(theta_max.ref() > 0.0):
+        b.set(direction, _cone_direction(towards.ref(), omc, _sample(b)))
+        radiance = select(p["normalize"], le / vmax(size, TINY), le)
+        b.set(cl, radiance * (TWO_PI * omc / count))
+    _finish(b, p, direction.ref(), cl.ref(), None)
+
+
+def _dome(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool) -> None:
+    u = b.var("u", _sample(b))
+    count = call("to_float", b.global_("light_sample_count"))
+    le = _emitted_radiance(p, None)
+    if str(light.params.get("texture:file", "") or ""):
+        sample = b.var("env_sample", call("environment_sample", p["texture:file"], u.ref()))
+        dome_dir = call("to_vector", call("xyz", sample.ref()))
+        local = _from_dome(dome_dir, light.dome_pole_axis)
+        direction = normalize(call("transform_vector", frame.to_world, local))
+        pdf = sample.ref()[3]
+        radiance = le * _dome_texture(p, dome_dir)
+        cl = select(pdf > 0.0, radiance / (vmax(pdf, TINY) * count), color(0.0))
+        _finish(b, p, direction, cl, None)
+        return
+    # Untextured: cosine-weighted about the shading normal; f Cl N.L then has
+    # no variance for a diffuse surface.
+    nf = call("faceforward", normalize(b.global_("N")), b.global_("I"),
+              normalize(b.global_("Ng")))
+    r = sqrt(u[0])
+    phi = TWO_PI * u[1]
+    cos_t = sqrt(vmax(1.0 - u[0], 0.0))
+    t1, t2 = _basis(nf)
+    direction = normalize(t1 * (r * call("cos", phi)) + t2 * (r * call("sin", phi)) + nf * cos_t)
+    pdf = cos_t / math.pi
+    cl = select(pdf > 1e-7, le / (pdf * count), color(0.0))
+    _finish(b, p, direction, cl, None)
+
+
+def _dome_texture(p: dict[str, Expr], dome_dir: Expr) -> Expr:
+    return call("environment", p["texture:file"], dome_dir)
+
+
+def _to_dome(v: Expr, pole: str) -> Expr:
+    """Light-local direction to the lat-long frame (+Y is the top pole)."""
+    if pole == "Z":
+        return vector(v[0], v[2], -v[1])
+    return v
+
+
+def _from_dome(v: Expr, pole: str) -> Expr:
+    if pole == "Z":
+        return vector(v[0], -v[2], v[1])
+    return v
+
+
+_SAMPLERS = {"sphere": _sphere, "rect": _rect, "disk": _disk, "cylinder": _cylinder,
+             "distant": _distant, "dome": _dome}
+
+__all__ = ["LightProgram", "lower_light", "uniform_name", "COMMON_INPUTS", "TYPE_INPUTS",
+           "SHAPING_INPUTS"]
