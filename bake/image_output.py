@@ -1,0 +1,141 @@
+"""Writing renders: a multi-part EXR of every AOV, and a display PNG.
+
+Outputs are never written half: each file is written beside its destination
+under a temporary name and renamed into place, so a killed render leaves the
+previous file (or none), never a truncated one.
+
+The EXR holds scene-linear data: part ``beauty`` (R, G, B, A with the camera
+exposure applied), ``depth`` (Z, camera-space distance along the view axis;
+inf where nothing was hit), ``normal`` (X, Y, Z world-space shading normal),
+``primId`` (id, uint32; 0 is background) and one part ``light:<name>`` per
+light (R, G, B: that light's own contribution).  The PNG is beauty through
+an OpenColorIO display transform: ``$OCIO`` if set, else the built-in
+``ocio://default`` config, from the rendering colour space (USD's default
+``lin_rec709_scene``) to the config's default display and view.
+"""
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+from typing import Iterable
+
+import numpy as np
+
+from lightspeed.specialize.diagnostics import Diagnostics, InputError
+
+from .reference_render import RenderResult
+
+RENDERING_COLOR_SPACE = "lin_rec709_scene"
+
+
+def atomic_write(path: str, write) -> None:
+    """Call ``write(temp_path)`` and rename the result onto ``path``."""
+    directory = os.path.dirname(os.path.abspath(path)) or "."
+    os.makedirs(directory, exist_ok=True)
+    suffix = os.path.splitext(path)[1]
+    fd, temp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=suffix, dir=directory)
+    os.close(fd)
+    try:
+        write(temp)
+        os.replace(temp, path)
+    except BaseException:
+        if os.path.exists(temp):
+            os.unlink(temp)
+        raise
+
+
+def light_part_names(paths: Iterable[str]) -> dict[str, str]:
+    """``light:<prim name>``, disambiguated by path when names repeat."""
+    paths = list(paths)
+    names = {}
+    base = {p: p.rstrip("/").split("/")[-1] or "light" for p in paths}
+    for p in paths:
+        name = base[p]
+        if sum(1 for q in paths if base[q] == name) > 1:
+            name = re.sub(r"[^0-9A-Za-z_]+", "_", p.strip("/"))
+        names[p] = f"light:{name}"
+    return names
+
+
+def write_exr(result: RenderResult, path: str, metadata: dict[str, str] | None = None) -> None:
+    import OpenEXR
+
+    def header(name: str) -> dict:
+        h = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+        for key, value in (metadata or {}).items():
+            h[f"lightspeed:{key}"] = str(value)
+        return h
+
+    def channels(array: np.ndarray, names: str) -> dict:
+        array = np.ascontiguousarray(array)
+        if len(names) == 1:
+            return {names: array}
+        return {c: np.ascontiguousarray(array[..., i]) for i, c in enumerate(names)}
+
+    parts = [
+        OpenEXR.Part(header("beauty"), channels(result.beauty.astype(np.float32), "RGBA"), name="beauty"),
+        OpenEXR.Part(header("depth"), {"Z": result.depth.astype(np.float32)}, name="depth"),
+        OpenEXR.Part(header("normal"), channels(result.normal.astype(np.float32), "XYZ"), name="normal"),
+        OpenEXR.Part(header("primId"), {"id": result.prim_id.astype(np.uint32)}, name="primId"),
+    ]
+    for light_path, part_name in light_part_names(result.lights).items():
+        h = header(part_name)
+        h["lightspeed:lightPath"] = light_path
+        parts.append(OpenEXR.Part(h, channels(result.lights[light_path].astype(np.float32), "RGB"),
+                                  name=part_name))
+    atomic_write(path, lambda temp: OpenEXR.File(parts).write(temp))
+
+
+def read_exr_parts(path: str) -> dict[str, dict[str, np.ndarray]]:
+    """Every part of an EXR as {part name: {channel: array}} (for tests and
+    comparisons)."""
+    import OpenEXR
+
+    if not os.path.isfile(path):
+        raise InputError("no such EXR file", where=path)
+    f = OpenEXR.File(path, separate_channels=True)
+    return {part.name(): {name: ch.pixels for name, ch in part.channels.items()} for part in f.parts}
+
+
+def display_transform(config_path: str | None = None, display: str | None = None,
+                      view: str | None = None, source: str = RENDERING_COLOR_SPACE,
+                      diagnostics: Diagnostics | None = None):
+    """A CPU processor from the rendering space to a display/view."""
+    import PyOpenColorIO as ocio
+
+    config_path = config_path or os.environ.get("OCIO") or "ocio://default"
+    try:
+        config = ocio.Config.CreateFromFile(config_path)
+    except Exception as exc:  # OCIO raises its own Exception type
+        raise InputError(f"cannot load OpenColorIO config: {exc}", where=config_path) from None
+    display = display or config.getDefaultDisplay()
+    view = view or config.getDefaultView(display)
+    if config.getColorSpace(source) is None:
+        if diagnostics is not None:
+            diagnostics.warn("color", config_path,
+                             f"config has no colour space {source!r}; treating the render as "
+                             "its scene_linear role")
+        source = ocio.ROLE_SCENE_LINEAR
+    transform = ocio.DisplayViewTransform(src=source, display=display, view=view)
+    try:
+        processor = config.getProcessor(transform)
+    except Exception as exc:
+        raise InputError(f"display {display!r} / view {view!r}: {exc}", where=config_path) from None
+    return processor.getDefaultCPUProcessor(), display, view
+
+
+def write_display_png(beauty: np.ndarray, path: str, *, config_path: str | None = None,
+                      display: str | None = None, view: str | None = None,
+                      diagnostics: Diagnostics | None = None) -> tuple[str, str]:
+    """Beauty through the OCIO display transform into an 8-bit PNG."""
+    from PIL import Image
+
+    processor, display, view = display_transform(config_path, display, view,
+                                                  diagnostics=diagnostics)
+    rgb = np.ascontiguousarray(beauty[..., :3], dtype=np.float32).copy()
+    processor.applyRGB(rgb)
+    encoded = np.clip(np.nan_to_num(rgb, nan=0.0), 0.0, 1.0)
+    image = Image.fromarray(np.round(encoded * 255.0).astype(np.uint8), "RGB")
+    atomic_write(path, lambda temp: image.save(temp, format="PNG"))
+    return display, view

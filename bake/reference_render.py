@@ -1,0 +1,315 @@
+"""The reference (final-frame) renderer: what every preview is measured against.
+
+Lighting artists judge the preview by how closely it matches the final frame
+(DESIGN.md section 5, oracle step 3), so this renderer implements the UsdLux
+and UsdPreviewSurface semantics directly and simply:
+
+1. visibility samples (S x S per pixel, `camera_rays.py`) become hit lists
+   (`visibility.py`) - the module the bake reuses, so differences between
+   preview and reference isolate shading approximations;
+2. every hit is shaded with its material's *full* IR program in the numpy
+   interpreter, inside which the lights' own IR programs sample the lights
+   and cast ray-traced shadow rays (`ray_tracer.py`);
+3. each sample composites its hits front to back with premultiplied colour
+   (``sum T_i Ci_i``) over the dome seen through what is left;
+4. the pixel filter (`pixel_filter.py`) reconstructs pixels, and the camera's
+   exposure scales the result.
+
+Per-light images come from the interpreter's light groups: shading with each
+light alone, minus shading with no light, exactly, so the EXR carries one part
+per light beside beauty, depth, normal and primId.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from lightspeed.specialize.diagnostics import Diagnostics
+from lightspeed.specialize.interpreter import NO_LIGHTS, LightInstance, run_program
+from lightspeed.specialize.light_shaders import LightProgram, lower_light
+from lightspeed.specialize.shading_points import ShadingPoints, ShadingServices
+from lightspeed.specialize.usdshade_frontend import (MaterialPrograms,
+                                                     fallback_material_programs, lower_material)
+
+from .camera_rays import generate_camera_samples, render_origin
+from .hit_shading import HitShading, SurfaceHits
+from .pixel_filter import PixelFilter
+from .ray_tracer import RayHits, RayTracer
+from .scene import Scene
+from .visibility import HitLists, trace_visibility
+
+ALL_LIGHTS = "all"
+SHADING_BATCH = 131072
+
+
+@dataclass(frozen=True)
+class ReferenceSettings:
+    """Quality settings of a reference render (the speed/accuracy knobs).
+
+    ``samples`` is S: S x S visibility samples per pixel.  ``light_samples``
+    is the number of samples each area or dome light takes per shading point.
+    ``resolution`` None uses the stage's render settings.
+    """
+
+    resolution: tuple[int, int] | None = None
+    samples: int = 4
+    seed: int = 0
+    light_samples: int = 4
+    pixel_filter: PixelFilter = PixelFilter()
+    opacity_threshold: float = 0.995
+    shadows: bool = True
+    depth_of_field: bool = True
+
+    def __post_init__(self):
+        if self.samples < 1 or self.light_samples < 1:
+            raise ValueError("samples and light samples must be at least 1")
+        if not 0.0 < self.opacity_threshold <= 1.0:
+            raise ValueError("opacity threshold must be in (0, 1]")
+
+
+@dataclass
+class RenderResult:
+    """A finished frame: images in scene-linear with the camera exposure
+    applied (beauty RGBA, per-light RGB) plus depth, normal and prim id from
+    the sample nearest each pixel centre."""
+
+    width: int
+    height: int
+    beauty: np.ndarray
+    depth: np.ndarray
+    normal: np.ndarray
+    prim_id: np.ndarray
+    lights: dict[str, np.ndarray]
+    stats: dict = field(default_factory=dict)
+
+
+class _RayCounter:
+    def __init__(self):
+        self.camera = 0
+        self.shadow = 0
+
+
+def lower_scene_materials(scene: Scene, diagnostics: Diagnostics) -> dict[str | None, MaterialPrograms]:
+    """IR programs for every material the meshes use (None: the fallback)."""
+    materials: dict[str | None, MaterialPrograms] = {None: fallback_material_programs()}
+    used = {m.material_path for m in scene.meshes if m.material_path}
+    for path in sorted(used):
+        material = scene.materials.get(path)
+        materials[path] = (lower_material(material, diagnostics) if material is not None
+                           else materials[None])
+    return materials
+
+
+def render_space_light(program: LightProgram, origin: np.ndarray) -> dict:
+    """Bindings with the light's matrices moved into render space."""
+    bindings = dict(program.bindings)
+    m = np.asarray(bindings["light_to_world"], np.float64).reshape(4, 4).copy()
+    m[3, :3] -= origin
+    bindings["light_to_world"] = m.reshape(16).astype(np.float32)
+    bindings["world_to_light"] = np.linalg.inv(m).reshape(16).astype(np.float32)
+    return bindings
+
+
+def render_reference(scene: Scene, settings: ReferenceSettings = ReferenceSettings(),
+                     diagnostics: Diagnostics | None = None,
+                     progress: Callable[[str, float], None] | None = None) -> RenderResult:
+    diagnostics = diagnostics if diagnostics is not None else Diagnostics()
+    report = progress or (lambda phase, fraction: None)
+    timings: dict[str, float] = {}
+    clock = time.perf_counter()
+    width, height = settings.resolution or scene.render_settings.resolution
+    dof = settings.depth_of_field and not scene.render_settings.disable_depth_of_field
+
+    origin = render_origin(scene.camera)
+    tracer = RayTracer(scene, origin)
+    materials = lower_scene_materials(scene, diagnostics)
+    light_programs = [lower_light(light, settings.light_samples, diagnostics) for light in scene.lights]
+    services = ShadingServices(diagnostics=diagnostics)
+    services.light_links = {i: light.light_link for i, light in enumerate(scene.lights)}
+    shading = HitShading(scene, tracer, materials, services, scene.camera, width, height,
+                         settings.samples, dof)
+    rays = _RayCounter()
+    if settings.shadows:
+        _install_shadow_queries(services, scene, tracer, shading, rays)
+    lights = [LightInstance(lp.program, render_space_light(lp, origin), lp.samples, i, lp.path)
+              for i, lp in enumerate(light_programs)]
+    timings["setup"] = time.perf_counter() - clock
+
+    clock = time.perf_counter()
+    report("visibility", 0.0)
+    samples = generate_camera_samples(width, height, settings.samples, settings.seed,
+                                      len(scene.motion_times))
+    hits = trace_visibility(scene.camera, samples, tracer, shading, seed=settings.seed,
+                            opacity_threshold=settings.opacity_threshold, depth_of_field=dof)
+    rays.camera = samples.count + hits.count
+    timings["visibility"] = time.perf_counter() - clock
+    report("visibility", 1.0)
+
+    clock = time.perf_counter()
+    configs = [ALL_LIGHTS, NO_LIGHTS] + list(range(len(lights)))
+    sample_color = {c: np.zeros((samples.count, 3), np.float64) for c in configs}
+    first_normal = np.zeros((samples.count, 3), np.float32)
+    _shade_hits(hits, shading, lights, sample_color, first_normal, diagnostics, report)
+    _add_background(hits, scene, light_programs, origin, services, sample_color, diagnostics)
+    timings["shading"] = time.perf_counter() - clock
+
+    clock = time.perf_counter()
+    filt = settings.pixel_filter
+    exposure = float(scene.camera.exposure_scale)
+    coverage = 1.0 - hits.final_transmittance.astype(np.float64)
+    per_sample = {"beauty": np.column_stack([sample_color[ALL_LIGHTS], coverage])}
+    for i, light in enumerate(scene.lights):
+        # A light's own contribution: shading with it alone minus shading
+        # with no light (emission and other unlit terms belong to no light).
+        per_sample[light.path] = sample_color[i] - sample_color[NO_LIGHTS]
+    images = filt.resolve(samples.film, per_sample, width, height, samples.spp)
+    beauty = images.pop("beauty")
+    beauty[..., :3] *= exposure
+    light_images = {path: (image * exposure).astype(np.float32) for path, image in images.items()}
+    depth, normal, prim_id = _nearest_sample_aovs(hits, scene, tracer, first_normal)
+    timings["resolve"] = time.perf_counter() - clock
+
+    non_finite = ~np.isfinite(beauty)
+    if non_finite.any():
+        diagnostics.warn("non-finite", scene.stage_path,
+                         f"{int(non_finite.any(axis=-1).sum())} pixels were NaN/Inf; set to 0")
+        beauty[non_finite] = 0.0
+    stats = {
+        "width": width, "height": height, "samples_per_pixel": samples.spp,
+        "visibility_samples": samples.count, "hits": hits.count,
+        "camera_rays": rays.camera, "shadow_rays": rays.shadow,
+        "lights": len(scene.lights), "meshes": len(scene.meshes),
+        "triangles": int(sum(m.triangle_count for m in scene.meshes)),
+        "motion_times": len(scene.motion_times), "seconds": timings,
+    }
+    return RenderResult(width, height, beauty.astype(np.float32), depth, normal, prim_id,
+                        light_images, stats)
+
+
+def _install_shadow_queries(services: ShadingServices, scene: Scene, tracer: RayTracer,
+                            shading: HitShading, rays: _RayCounter) -> None:
+    """Ray-traced shadows with shadow linking and transparent occluders."""
+    casts = [light.shadow_link[tracer.prim_ids] if len(tracer.prim_ids) else np.zeros(0, bool)
+             for light in scene.lights]
+
+    def opacity_at(ray_hits: RayHits, rows: np.ndarray, directions: np.ndarray,
+                   buckets: np.ndarray) -> np.ndarray:
+        surf = SurfaceHits(ray_hits.mesh[rows], ray_hits.triangle[rows], ray_hits.u[rows],
+                           ray_hits.v[rows], buckets[rows], directions[rows],
+                           np.zeros(len(rows), np.int64))
+        return shading.opacity(surf)
+
+    def trace(points: ShadingPoints, p: np.ndarray, direction: np.ndarray, tmax: np.ndarray,
+              light_index: int) -> np.ndarray:
+        ng = points.global_value("Ng")
+        side = np.where(np.sum(ng * direction, -1) >= 0, 1.0, -1.0)[:, None]
+        eps = tracer.epsilon(p)
+        origin = p + ng * (side * eps[:, None])
+        rays.shadow += len(p)
+        return tracer.transmission(origin, direction, np.maximum(tmax - eps, 0.0),
+                                   points.global_value("time_bucket"), casts[light_index],
+                                   shading.mesh_opaque, opacity_at)
+
+    def shadow(points, p, target, light_index):
+        p = np.asarray(p, np.float32)
+        to_target = np.asarray(target, np.float32) - p
+        dist = np.linalg.norm(to_target, axis=-1)
+        direction = to_target / np.maximum(dist, 1e-30)[:, None]
+        return trace(points, p, direction, dist * (1.0 - 1e-4), light_index)
+
+    def shadow_dir(points, p, direction, light_index):
+        p = np.asarray(p, np.float32)
+        direction = np.asarray(direction, np.float32)
+        return trace(points, p, direction, np.full(len(p), np.inf, np.float32), light_index)
+
+    services.shadow = shadow
+    services.shadow_dir = shadow_dir
+
+
+def _shade_hits(hits: HitLists, shading: HitShading, lights: list[LightInstance],
+                sample_color: dict, first_normal: np.ndarray, diagnostics: Diagnostics,
+                report) -> None:
+    """Run each material's surface program over its hits, compositing
+    ``T * Ci`` into the samples of every light configuration."""
+    if hits.count == 0:
+        return
+    material_of_hit = shading.mesh_material_index[hits.mesh]
+    order = np.argsort(material_of_hit, kind="stable")
+    boundaries = np.flatnonzero(np.diff(material_of_hit[order])) + 1
+    groups = np.split(order, boundaries)
+    done = 0
+    n_samples = next(iter(sample_color.values())).shape[0]
+    for group in groups:
+        programs = shading.material_list[int(material_of_hit[group[0]])]
+        for start in range(0, len(group), SHADING_BATCH):
+            rows = group[start:start + SHADING_BATCH]
+            points = shading.shading_points(hits.surface_hits(rows))
+            result = run_program(programs.surface, points, lights=lights, light_groups=True,
+                                 diagnostics=diagnostics)
+            weight = hits.transmittance[rows].astype(np.float64)
+            sample = hits.sample[rows]
+            for config, acc in sample_color.items():
+                ci = result[config]["Ci"]
+                for c in range(3):
+                    acc[:, c] += np.bincount(sample, weights=weight * ci[:, c], minlength=n_samples)
+            front = hits.layer[rows] == 0
+            first_normal[sample[front]] = result[ALL_LIGHTS]["N"][front]
+            done += len(rows)
+            report("shading", done / hits.count)
+
+
+def _add_background(hits: HitLists, scene: Scene, light_programs: list[LightProgram],
+                    origin: np.ndarray, services: ShadingServices, sample_color: dict,
+                    diagnostics: Diagnostics) -> None:
+    """Dome lights seen through whatever transmittance is left."""
+    through = np.nonzero(hits.final_transmittance > 0)[0]
+    if len(through) == 0:
+        return
+    for i, lp in enumerate(light_programs):
+        if lp.background is None:
+            continue
+        n = len(through)
+        zeros3 = np.zeros((n, 3), np.float32)
+        points = ShadingPoints(n, {"I": hits.rays.directions[through], "P": zeros3, "N": zeros3,
+                                   "Ng": zeros3, "time": np.zeros(n, np.float32),
+                                   "seed": np.zeros(n, np.int64), "prim_id": np.zeros(n, np.int64)},
+                               services)
+        out = run_program(lp.background, points, bindings=render_space_light(lp, origin),
+                          diagnostics=diagnostics)
+        radiance = out["Cl"].astype(np.float64) * hits.final_transmittance[through, None]
+        sample_color[ALL_LIGHTS][through] += radiance
+        sample_color[i][through] += radiance
+
+
+def _nearest_sample_aovs(hits: HitLists, scene: Scene, tracer: RayTracer, first_normal: np.ndarray):
+    """Depth, normal and prim id of the front hit of the sample nearest each
+    pixel centre (filtering ids or depths would invent values)."""
+    samples = hits.samples
+    w, h, spp = samples.width, samples.height, samples.spp
+    film = samples.film.reshape(w * h, spp, 2)
+    centers = np.stack([np.arange(w * h) % w + 0.5, np.arange(w * h) // w + 0.5], axis=-1)
+    nearest = np.argmin(np.sum((film - centers[:, None, :]) ** 2, axis=-1), axis=1)
+    sample = np.arange(w * h) * spp + nearest
+    first = np.searchsorted(hits.sample, sample)
+    has_hit = (first < hits.count) & (hits.sample[np.minimum(first, max(hits.count - 1, 0))] == sample) \
+        if hits.count else np.zeros(len(sample), bool)
+    depth = np.full(w * h, np.inf, np.float32)
+    normal = np.zeros((w * h, 3), np.float32)
+    prim_id = np.zeros(w * h, np.uint32)
+    if has_hit.any():
+        rows = first[has_hit]
+        s = sample[has_hit]
+        transforms = np.asarray(scene.camera.transforms, np.float64)
+        xf = transforms[np.minimum(samples.time_bucket[s], len(transforms) - 1)]
+        eye = xf[:, 3, :3] - tracer.origin
+        forward = -xf[:, 2, :3] / np.linalg.norm(xf[:, 2, :3], axis=-1, keepdims=True)
+        d = hits.rays.directions[s].astype(np.float64)
+        lens_origin = hits.rays.origins[s] - d * hits.rays.start[s, None]
+        p = lens_origin + d * hits.distance[rows, None]
+        depth[has_hit] = np.sum((p - eye) * forward, axis=-1)
+        normal[has_hit] = first_normal[s]
+        prim_id[has_hit] = tracer.prim_ids[hits.mesh[rows]].astype(np.uint32)
+    return depth.reshape(h, w), normal.reshape(h, w, 3), prim_id.reshape(h, w)
