@@ -1,0 +1,259 @@
+"""The `lightspeed` command line.
+
+Conventions every command follows:
+
+* ``--json`` prints exactly one JSON object on stdout when the command ends,
+  with at least ``ok``, ``seconds`` and ``outputs`` (the paths written);
+* an error exits with status 1 and one line on stderr naming the file, prim
+  or attribute at fault (in ``--json`` mode the object also carries it);
+* long work draws a progress bar on stderr when it is a terminal, and stays
+  quiet in ``--json`` mode;
+* outputs are written aside and renamed into place, never half-written.
+
+Commands: ``info`` (what a stage syncs to), ``render`` (the reference
+final-frame render), ``demo`` (build the embedded demo shot and render it),
+``plugin-path`` (where the Plug registration lives).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from typing import Any, Sequence
+
+from lightspeed.specialize.diagnostics import Diagnostics, LightspeedError
+
+DEFAULT_SAMPLES = 4
+DEMO_SAMPLES = 3
+
+
+class Progress:
+    """A one-line progress bar on stderr, only for interactive terminals."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled and sys.stderr.isatty()
+        self._last = ""
+
+    def __call__(self, phase: str, fraction: float) -> None:
+        if not self.enabled:
+            return
+        width = 30
+        filled = int(round(width * max(0.0, min(1.0, fraction))))
+        line = f"\r{phase:<11} [{'#' * filled}{'.' * (width - filled)}] {fraction * 100:5.1f}%"
+        if line != self._last:
+            sys.stderr.write(line)
+            sys.stderr.flush()
+            self._last = line
+
+    def done(self) -> None:
+        if self.enabled and self._last:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+            self._last = ""
+
+
+def _resolution(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--res expects WxH, e.g. 640x360, not {text!r}") from None
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError("--res width and height must be positive")
+    return w, h
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, not {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, not {text!r}")
+    return value
+
+
+def _add_render_options(p: argparse.ArgumentParser, default_samples: int) -> None:
+    p.add_argument("--camera", help="camera prim path (default: the render settings' camera, "
+                                    "else the first camera on the stage)")
+    p.add_argument("--frame", type=float, help="time code to render (default: the stage's start)")
+    p.add_argument("--res", type=_resolution, help="resolution WxH (default: the render settings')")
+    p.add_argument("--samples", type=_positive_int, default=default_samples,
+                   help=f"S: S x S visibility samples per pixel (default {default_samples})")
+    p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+    p.add_argument("--light-samples", type=_positive_int, default=4,
+                   help="samples per area/dome light per shading point (default 4)")
+    p.add_argument("--motion-samples", type=_positive_int,
+                   help="motion times across the shutter (default: min(S*S, 32))")
+    p.add_argument("--filter", choices=("box", "triangle", "gaussian"), default="gaussian",
+                   help="pixel filter (default gaussian)")
+    p.add_argument("--filter-width", type=float, default=2.0,
+                   help="pixel filter width in pixels (default 2)")
+    p.add_argument("--no-shadows", action="store_true", help="render without ray-traced shadows")
+    p.add_argument("--material-purpose", choices=("full", "preview"), default="full",
+                   help="material binding purpose (default full)")
+    p.add_argument("--display", help="OCIO display for the PNG (default: the config's)")
+    p.add_argument("--view", help="OCIO view for the PNG (default: the display's)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="lightspeed", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    info = sub.add_parser("info", help="print what a stage syncs to and every skipped prim")
+    info.add_argument("stage", help="USD stage file")
+    info.add_argument("--camera")
+    info.add_argument("--frame", type=float)
+    info.add_argument("--material-purpose", choices=("full", "preview"), default="full")
+    info.add_argument("--json", action="store_true", help="print one JSON object")
+
+    render = sub.add_parser("render", help="reference (final-frame) render to a multi-part EXR")
+    render.add_argument("stage", help="USD stage file")
+    _add_render_options(render, DEFAULT_SAMPLES)
+    render.add_argument("--out", help="EXR to write (default: <stage name>.exr here)")
+    render.add_argument("--png", help="display PNG to write (default: beside the EXR)")
+    render.add_argument("--json", action="store_true", help="print one JSON object")
+
+    demo = sub.add_parser("demo", help="build the embedded demo stage and render it")
+    demo.add_argument("--out", default="lightspeed-demo",
+                      help="directory for the shot and its renders (default ./lightspeed-demo)")
+    _add_render_options(demo, DEMO_SAMPLES)
+    demo.add_argument("--json", action="store_true", help="print one JSON object")
+
+    path = sub.add_parser("plugin-path", help="print the directory to add to PXR_PLUGINPATH_NAME")
+    path.add_argument("--json", action="store_true")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    start = time.perf_counter()
+    progress = Progress(enabled=not args.json)
+    diagnostics = Diagnostics()
+    try:
+        result = COMMANDS[args.command](args, diagnostics, progress)
+    except LightspeedError as exc:
+        progress.done()
+        return _fail(args, str(exc), start)
+    except (OSError, ValueError) as exc:
+        progress.done()
+        where = getattr(exc, "filename", None)
+        message = f"{where}: {exc.strerror}" if where and getattr(exc, "strerror", None) else str(exc)
+        return _fail(args, message, start)
+    progress.done()
+    result.setdefault("outputs", [])
+    result["warnings"] = [str(w) for w in diagnostics.warnings]
+    if args.json:
+        print(json.dumps({"ok": True, "seconds": round(time.perf_counter() - start, 3), **result},
+                         default=_json_default))
+    else:
+        text = result.pop("_text", None)
+        if text:
+            print(text)
+        for w in diagnostics.warnings:
+            print(f"warning: {w}", file=sys.stderr)
+        for path in result["outputs"]:
+            print(f"wrote {path}")
+    return 0
+
+
+def _fail(args, message: str, start: float) -> int:
+    print(f"lightspeed {args.command}: error: {message}", file=sys.stderr)
+    if getattr(args, "json", False):
+        print(json.dumps({"ok": False, "seconds": round(time.perf_counter() - start, 3),
+                          "outputs": [], "error": message}))
+    return 1
+
+
+def _json_default(value: Any):
+    try:
+        import numpy as np
+        if isinstance(value, np.generic):
+            return value.item()
+        if isinstance(value, np.ndarray):
+            return value.tolist()
+    except ImportError:  # pragma: no cover
+        pass
+    return str(value)
+
+
+# ----------------------------------------------------------------- commands
+
+def cmd_info(args, diagnostics: Diagnostics, progress: Progress) -> dict:
+    from lightspeed.delegate.scene_report import format_scene_report, scene_report
+    from lightspeed.delegate.scene_sync import sync_stage
+
+    scene = sync_stage(args.stage, frame=args.frame, camera_path=args.camera,
+                       material_purpose=args.material_purpose, diagnostics=diagnostics)
+    report = scene_report(scene)
+    if args.json:
+        return {"scene": report}
+    return {"_text": format_scene_report(report)}
+
+
+def _render_stage(stage_path: str, args, diagnostics: Diagnostics, progress: Progress,
+                  exr_path: str, png_path: str) -> dict:
+    from lightspeed.bake.image_output import write_display_png, write_exr
+    from lightspeed.bake.pixel_filter import PixelFilter
+    from lightspeed.bake.reference_render import ReferenceSettings, render_reference
+    from lightspeed.delegate.scene_sync import sync_stage
+
+    motion = args.motion_samples or min(args.samples * args.samples, 32)
+    progress("sync", 0.0)
+    scene = sync_stage(stage_path, frame=args.frame, camera_path=args.camera,
+                       resolution=args.res, motion_samples=motion,
+                       material_purpose=args.material_purpose, diagnostics=diagnostics)
+    progress("sync", 1.0)
+    settings = ReferenceSettings(resolution=args.res, samples=args.samples, seed=args.seed,
+                                 light_samples=args.light_samples,
+                                 pixel_filter=PixelFilter(args.filter, args.filter_width),
+                                 shadows=not args.no_shadows)
+    result = render_reference(scene, settings, diagnostics, progress)
+    progress("writing", 0.0)
+    metadata = {"stage": os.path.abspath(stage_path), "camera": scene.camera.path,
+                "frame": scene.frame, "samples": args.samples, "seed": args.seed}
+    write_exr(result, exr_path, metadata)
+    display, view = write_display_png(result.beauty, png_path, display=args.display,
+                                      view=args.view, diagnostics=diagnostics)
+    progress("writing", 1.0)
+    return {"outputs": [os.path.abspath(exr_path), os.path.abspath(png_path)],
+            "stage": os.path.abspath(stage_path), "camera": scene.camera.path,
+            "frame": scene.frame, "resolution": [result.width, result.height],
+            "display": display, "view": view, "stats": result.stats,
+            "lights": list(result.lights)}
+
+
+def cmd_render(args, diagnostics: Diagnostics, progress: Progress) -> dict:
+    stem = os.path.splitext(os.path.basename(args.stage))[0] or "render"
+    exr_path = args.out or f"{stem}.exr"
+    png_path = args.png or os.path.splitext(exr_path)[0] + ".png"
+    return _render_stage(args.stage, args, diagnostics, progress, exr_path, png_path)
+
+
+def cmd_demo(args, diagnostics: Diagnostics, progress: Progress) -> dict:
+    from lightspeed.demo_stage import build_demo_stage
+
+    progress("building", 0.0)
+    shot = build_demo_stage(args.out)
+    progress("building", 1.0)
+    result = _render_stage(str(shot), args, diagnostics, progress,
+                           os.path.join(args.out, "shot.exr"), os.path.join(args.out, "shot.png"))
+    result["outputs"].insert(0, os.path.abspath(shot))
+    return result
+
+
+def cmd_plugin_path(args, diagnostics: Diagnostics, progress: Progress) -> dict:
+    from lightspeed import plug_info_directory
+
+    path = plug_info_directory()
+    return {"plugin_path": path, "_text": path} if not args.json else {"plugin_path": path}
+
+
+COMMANDS = {"info": cmd_info, "render": cmd_render, "demo": cmd_demo,
+            "plugin-path": cmd_plugin_path}
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
