@@ -151,15 +151,20 @@ class ShadingPoints:
         return sample_texture(tex, np.asarray(st, np.float32), dst_dx, dst_dy, wrap_s, wrap_t,
                               max_anisotropy=self.services.max_anisotropy)
 
+    def _points3(self, value) -> np.ndarray:
+        """Per-point (n, 3) arrays from possibly uniform IR values."""
+        return np.broadcast_to(np.asarray(value, np.float32), (self.size, 3))
+
     def shadow(self, p, p_light, light_index: int):
         if self.services.shadow is None:
             return np.ones(self.size, np.float32)
-        return self.services.shadow(self, p, p_light, light_index)
+        return self.services.shadow(self, self._points3(p), self._points3(p_light), light_index)
 
     def shadow_dir(self, p, direction, light_index: int):
         if self.services.shadow_dir is None:
             return np.ones(self.size, np.float32)
-        return self.services.shadow_dir(self, p, direction, light_index)
+        return self.services.shadow_dir(self, self._points3(p), self._points3(direction),
+                                        light_index)
 
     def ies(self, file, direction, angle_scale, normalize):
         profile = self.services.ies_profiles.get(file, self.services.diagnostics)
