@@ -104,9 +104,11 @@ def lower_scene_materials(scene: Scene, diagnostics: Diagnostics) -> dict[str | 
 
 
 def render_space_light(program: LightProgram, origin: np.ndarray) -> dict:
-    """Bindings with the light's matrices moved into render space."""
+    """Bindings with the light's matrices moved into render space (from the
+    float64 transform: a float32 world matrix would lose the precision
+    camera-relative rendering is there to keep)."""
     bindings = dict(program.bindings)
-    m = np.asarray(bindings["light_to_world"], np.float64).reshape(4, 4).copy()
+    m = np.asarray(program.transform, np.float64).reshape(4, 4).copy()
     m[3, :3] -= origin
     bindings["light_to_world"] = m.reshape(16).astype(np.float32)
     bindings["world_to_light"] = np.linalg.inv(m).reshape(16).astype(np.float32)

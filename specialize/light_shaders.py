@@ -88,6 +88,7 @@ class LightProgram:
     bindings: dict[str, Any]
     samples: int
     background: ir.Program | None = None
+    transform: np.ndarray | None = None  # light-to-world, float64 (render space is derived)
     notes: tuple[str, ...] = field(default_factory=tuple)
 
 
@@ -153,7 +154,7 @@ def lower_light(light: Any, samples: int = 4, diagnostics: Diagnostics | None = 
         radiance = _emitted_radiance(bparams, None) * _dome_texture(bparams, direction)
         bg.output("Cl", radiance)
         background = bg.build()
-    return LightProgram(light.path, light.type, program, bindings, count, background)
+    return LightProgram(light.path, light.type, program, bindings, count, background, matrix)
 
 
 def _binding_value(value: Any, t: ir.IRType) -> Any:
