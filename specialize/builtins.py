@@ -175,9 +175,11 @@ def _make(*parts):
     return np.stack(parts, axis=-1)
 
 
-def _select(c, a, b, types):
+def _select(c, a, b, width):
+    """Per-lane choice; a condition of one bool per lane applies to every
+    component of a wider result."""
     c, a, b = np.asarray(c), np.asarray(a), np.asarray(b)
-    if a.ndim > c.ndim and types[1].width > 1:
+    if width > 1:
         c = c[..., None]
     return np.where(c, a, b)
 
@@ -315,7 +317,8 @@ def _d_mix(v, d, t):
 
 
 def _d_select(v, d, t):
-    return _select(v[0], d[1], d[2], t)
+    width = max(x.width for x in t[1:])
+    return _select(v[0], *_lift(d[1:], t[1:], width), width)
 
 
 def _d_first(v, d, t):
@@ -334,14 +337,37 @@ _register("neg", _same_as(0), lambda v, t: -np.asarray(v[0]), lambda v, d, t: -n
 _register("pow", _arith_type, _elementwise(_safe_pow))
 _register("mod", _arith_type, _elementwise(lambda a, b: a - b * np.floor(a / np.where(b == 0, 1, b))))
 for _name, _fn in (("lt", np.less), ("le", np.less_equal), ("gt", np.greater),
-                   ("ge", np.greater_equal), ("eq", np.equal), ("ne", np.not_equal)):
+                   ("ge", np.greater_equal)):
     _register(_name, _fixed(BOOL), _elementwise(_fn))
+
+
+def _equality(reduce_all: bool):
+    """== and != compare whole values (GLSL semantics): one bool per lane."""
+    def evaluate(v, t):
+        width = max(x.width for x in t)
+        a, b = _lift(v, t, width)
+        same = np.equal(a, b)
+        if width > 1:
+            same = np.all(same, axis=-1)
+        return same if reduce_all else ~same
+    return evaluate
+
+
+_register("eq", _fixed(BOOL), _equality(True))
+_register("ne", _fixed(BOOL), _equality(False))
 _register("and", _fixed(BOOL), _elementwise(np.logical_and))
 _register("or", _fixed(BOOL), _elementwise(np.logical_or))
 _register("not", _fixed(BOOL), lambda v, t: np.logical_not(v[0]))
-_register("select", lambda a: a[1].type if a[1].type == a[2].type else _widest(a[1:]),
-          lambda v, t: _select(v[0], *_lift(v[1:], t[1:], max(x.width for x in t[1:])), t),
-          _d_select)
+def _select_type(args):
+    return args[1].type if args[1].type == args[2].type else _widest(args[1:])
+
+
+def _evaluate_select(v, t):
+    width = max(x.width for x in t[1:])
+    return _select(v[0], *_lift(v[1:], t[1:], width), width)
+
+
+_register("select", _select_type, _evaluate_select, _d_select)
 
 _unary_math = {
     "abs": (np.abs, lambda x: np.sign(x)),
@@ -370,17 +396,27 @@ for _name, (_fn, _fp) in _unary_math.items():
 _register("atan2", _fixed(FLOAT), lambda v, t: _f32(np.arctan2(v[0], v[1])))
 _register("min", _widest, _elementwise(np.minimum))
 _register("max", _widest, _elementwise(np.maximum))
-_register("clamp", _same_as(0), _elementwise(lambda x, lo, hi: np.minimum(np.maximum(x, lo), hi)),
+_register("clamp", _widest, _elementwise(lambda x, lo, hi: np.minimum(np.maximum(x, lo), hi)),
           lambda v, d, t: np.asarray(d[0]) * ((np.asarray(v[0]) >= v[1]) & (np.asarray(v[0]) <= v[2])))
 _register("saturate", _same_as(0), lambda v, t: np.clip(v[0], 0.0, 1.0))
 _register("mix", _widest, _elementwise(lambda a, b, s: a * (1 - s) + b * s), _d_mix)
-_register("step", _fixed(FLOAT), _elementwise(lambda e, x: (x >= e).astype(np.float32)))
-_register("smoothstep", _fixed(FLOAT), _elementwise(_smoothstep))
+_register("step", _widest, _elementwise(lambda e, x: (x >= e).astype(np.float32)))
+_register("smoothstep", _widest, _elementwise(_smoothstep))
 
 _register("dot", _fixed(FLOAT), lambda v, t: _dot(v[0], v[1]))
 _register("cross", _same_as(0), lambda v, t: _cross(v[0], v[1]))
 _register("length", _fixed(FLOAT), lambda v, t: _length(v[0]))
-_register("normalize", _same_as(0), lambda v, t: _normalize(v[0]), _d_first)
+def _d_normalize(v, d, t):
+    """d(v/|v|) = (dv - n (n . dv)) / |v|, and 0 where v is 0."""
+    vec = np.asarray(v[0], np.float32)
+    length = _length(vec)[..., None]
+    n = _normalize(vec)
+    dv = np.asarray(d[0], np.float32)
+    tangential = dv - n * _dot(n, dv)[..., None]
+    return np.where(length > 0, tangential / np.where(length > 0, length, 1.0), 0.0)
+
+
+_register("normalize", _same_as(0), lambda v, t: _normalize(v[0]), _d_normalize)
 _register("faceforward", _same_as(0), lambda v, t: _faceforward(*v))
 _register("reflect", _same_as(0), lambda v, t: _reflect(*v))
 _register("luminance", _fixed(FLOAT), lambda v, t: _luminance(v[0]))

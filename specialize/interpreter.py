@@ -202,7 +202,7 @@ class _Execution:
         self.full = np.ones(self.n, dtype=bool)
         # memo: expr id -> (value, coverage mask or None for every lane)
         self.memo: dict[int, tuple[Any, np.ndarray | None]] = {}
-        self.derivative_memo: dict[tuple[int, int], np.ndarray] = {}
+        self.derivative_memo: dict[tuple[int, int], tuple[np.ndarray, np.ndarray | None]] = {}
         self.light_values: dict[str, np.ndarray] = {}
         self._pure: dict[int, bool] = {}
 
@@ -328,23 +328,33 @@ class _Execution:
     # ------------------------------------------------------------- lights
     def exec_light_loop(self, stmt: Illuminance, envs: dict, mask: np.ndarray,
                         lights: Sequence[LightInstance]) -> None:
-        """Run the loop body for every sample of ``lights`` in every env."""
+        """Run the loop body for every sample of ``lights`` in every env.
+
+        Each env keeps its own break/continue state: in light-group mode the
+        "all" env and a light's own env run the same samples independently.
+        """
         for light in lights:
             link = self.ctx.light_link_mask(light.index)
             lit = mask if link is None else mask & link
             if not lit.any():
                 continue
             samples = self.evaluate_light(light, lit)
-            state = _LoopState(np.zeros(self.n, bool), np.zeros(self.n, bool))
+            states = {key: _LoopState(np.zeros(self.n, bool), np.zeros(self.n, bool))
+                      for key in envs}
             saved = self.light_values
             for k in range(samples["L"].shape[0]):
-                active = lit & ~state.broken
-                if not active.any():
-                    break
-                state.continued[:] = False
                 self.light_values = {name: value[k] for name, value in samples.items()}
-                for env in envs.values():
+                running = False
+                for key, env in envs.items():
+                    state = states[key]
+                    active = lit & ~state.broken
+                    if not active.any():
+                        continue
+                    running = True
+                    state.continued[:] = False
                     self.exec_block(stmt.body, env, active, state)
+                if not running:
+                    break
             self.light_values = saved
 
     def exec_light_loop_groups(self, stmt: Illuminance, envs: dict) -> None:
@@ -395,15 +405,25 @@ class _Execution:
     def _eval(self, expr: Expr, env: _Env, mask: np.ndarray):
         """Return (value, coverage); coverage None means valid on every lane."""
         pure = self.is_pure(expr)
-        if pure:
-            hit = self.memo.get(expr.id)
-            if hit is not None:
-                value, coverage = hit
-                if coverage is None or not (mask & ~coverage).any():
-                    return value, coverage
-        value, coverage = self._compute(expr, env, mask)
-        if pure:
-            self.memo[expr.id] = (value, coverage)
+        if not pure:
+            return self._compute(expr, env, mask)
+        hit = self.memo.get(expr.id)
+        if hit is None:
+            value, coverage = self._compute(expr, env, mask)
+        else:
+            value, coverage = hit
+            if coverage is None:
+                return hit
+            missing = mask & ~coverage
+            if not missing.any():
+                return hit
+            # Compute only the lanes not covered yet (a shadow ray traced
+            # once is not traced again) and merge them in.
+            new_value, new_coverage = self._compute(expr, env, missing)
+            value = _merge_lanes(value, new_value, missing, expr.type, self.n)
+            coverage = None if new_coverage is None and (coverage | missing).all() \
+                else coverage | missing
+        self.memo[expr.id] = (value, coverage)
         return value, coverage
 
     def _compute(self, expr: Expr, env: _Env, mask: np.ndarray):
@@ -503,7 +523,9 @@ class _Execution:
         key = (expr.id, axis)
         pure = self.is_pure(expr)
         if pure and key in self.derivative_memo:
-            return self.derivative_memo[key]
+            value, coverage = self.derivative_memo[key]
+            if coverage is None or not (mask & ~coverage).any():
+                return value
         shape = self._shape(expr.type)
         if isinstance(expr, (Const, Param, LightValue)):
             result = np.zeros(shape, np.float32)
@@ -537,12 +559,26 @@ class _Execution:
         else:
             result = np.zeros(shape, np.float32)
         if pure:
-            self.derivative_memo[key] = result
+            # The derivative is only as valid as the value it came from.
+            _, coverage = self._eval(expr, env, mask)
+            self.derivative_memo[key] = (result, None if coverage is None else coverage & mask
+                                         if not mask.all() else coverage)
         return result
 
     def is_constant(self, expr: Expr) -> bool:
         return all(isinstance(n, (Const, Param)) or (isinstance(n, Call) and not BUILTINS[n.op].context)
                    for n in ir.walk_expression(expr))
+
+
+def _merge_lanes(old, new, lanes: np.ndarray, t: ir.IRType, n: int):
+    """``new`` on ``lanes``, ``old`` elsewhere, as a per-point array."""
+    shape = (n,) if t.width == 1 else (n, t.width)
+    if t.kind == "string":
+        return new
+    old = np.broadcast_to(np.asarray(old), shape)
+    new = np.broadcast_to(np.asarray(new), shape)
+    m = lanes[:, None] if t.width > 1 else lanes
+    return np.where(m, new, old)
 
 
 def _and_coverage(a: np.ndarray | None, b: np.ndarray | None) -> np.ndarray | None:

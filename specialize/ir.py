@@ -87,7 +87,54 @@ def numpy_dtype(t: IRType):
 # Expressions
 # --------------------------------------------------------------------------
 
-class Expr:
+class _Operators:
+    """Operators that build IR instead of computing, shared by expressions and
+    variables (a variable operand reads it: one fresh `VarRef` per use)."""
+
+    def _operand(self) -> "Expr":
+        raise NotImplementedError
+
+    def __add__(self, o): return call("add", self._operand(), o)
+    def __radd__(self, o): return call("add", o, self._operand())
+    def __sub__(self, o): return call("sub", self._operand(), o)
+    def __rsub__(self, o): return call("sub", o, self._operand())
+    def __mul__(self, o): return call("mul", self._operand(), o)
+    def __rmul__(self, o): return call("mul", o, self._operand())
+    def __truediv__(self, o): return call("div", self._operand(), o)
+    def __rtruediv__(self, o): return call("div", o, self._operand())
+    def __neg__(self): return call("neg", self._operand())
+    def __pow__(self, o): return call("pow", self._operand(), o)
+    def __lt__(self, o): return call("lt", self._operand(), o)
+    def __le__(self, o): return call("le", self._operand(), o)
+    def __gt__(self, o): return call("gt", self._operand(), o)
+    def __ge__(self, o): return call("ge", self._operand(), o)
+    # == and != build IR too; nodes hash by identity (their id).
+    def __eq__(self, o): return call("eq", self._operand(), o)  # type: ignore[override]
+    def __ne__(self, o): return call("ne", self._operand(), o)  # type: ignore[override]
+    def __and__(self, o): return call("and", self._operand(), o)
+    def __rand__(self, o): return call("and", o, self._operand())
+    def __or__(self, o): return call("or", self._operand(), o)
+    def __ror__(self, o): return call("or", o, self._operand())
+    def __invert__(self): return call("not", self._operand())
+    __hash__ = object.__hash__
+
+    def __getitem__(self, index: int) -> "Expr":
+        return call("component", self._operand(), Const(int(index), INT))
+
+    @property
+    def x(self): return self[0]
+    @property
+    def y(self): return self[1]
+    @property
+    def z(self): return self[2]
+    @property
+    def w(self): return self[3]
+
+    def __bool__(self):
+        raise TypeError("IR values have no truth value; use an If statement in the IR")
+
+
+class Expr(_Operators):
     """Base of all expression nodes.
 
     Nodes are compared by identity (two structurally equal expressions at two
@@ -101,45 +148,8 @@ class Expr:
     def children(self) -> tuple["Expr", ...]:
         return ()
 
-    # Arithmetic and comparison operators build IR, they do not compute.
-    def __add__(self, o): return call("add", self, o)
-    def __radd__(self, o): return call("add", o, self)
-    def __sub__(self, o): return call("sub", self, o)
-    def __rsub__(self, o): return call("sub", o, self)
-    def __mul__(self, o): return call("mul", self, o)
-    def __rmul__(self, o): return call("mul", o, self)
-    def __truediv__(self, o): return call("div", self, o)
-    def __rtruediv__(self, o): return call("div", o, self)
-    def __neg__(self): return call("neg", self)
-    def __lt__(self, o): return call("lt", self, o)
-    def __le__(self, o): return call("le", self, o)
-    def __gt__(self, o): return call("gt", self, o)
-    def __ge__(self, o): return call("ge", self, o)
-    def __and__(self, o): return call("and", self, o)
-    def __rand__(self, o): return call("and", o, self)
-    def __or__(self, o): return call("or", self, o)
-    def __ror__(self, o): return call("or", o, self)
-    def __invert__(self): return call("not", self)
-    def __pow__(self, o): return call("pow", self, o)
-    # == and != build IR too; nodes hash by identity (their id).
-    def __eq__(self, o): return call("eq", self, o)  # type: ignore[override]
-    def __ne__(self, o): return call("ne", self, o)  # type: ignore[override]
-    __hash__ = object.__hash__
-
-    def __getitem__(self, index: int) -> "Expr":
-        return call("component", self, Const(int(index), INT))
-
-    @property
-    def x(self): return self[0]
-    @property
-    def y(self): return self[1]
-    @property
-    def z(self): return self[2]
-    @property
-    def w(self): return self[3]
-
-    def __bool__(self):
-        raise TypeError("IR expressions have no truth value; use If(...) in the IR")
+    def _operand(self) -> "Expr":
+        return self
 
 
 def _new_id() -> int:
@@ -264,7 +274,7 @@ LIGHT_GLOBALS = {
 # --------------------------------------------------------------------------
 
 @dataclass(eq=False)
-class Variable:
+class Variable(_Operators):
     """A named, typed storage location.  Reading it creates a fresh `VarRef`
     per use, so every use is its own node for the dependence analysis."""
 
@@ -275,25 +285,10 @@ class Variable:
     def ref(self) -> VarRef:
         return VarRef(self)
 
-    # Let variables appear in expressions directly: each use is a new VarRef.
-    def __add__(self, o): return self.ref() + o
-    def __radd__(self, o): return o + self.ref()
-    def __sub__(self, o): return self.ref() - o
-    def __rsub__(self, o): return o - self.ref()
-    def __mul__(self, o): return self.ref() * o
-    def __rmul__(self, o): return o * self.ref()
-    def __truediv__(self, o): return self.ref() / o
-    def __rtruediv__(self, o): return o / self.ref()
-    def __neg__(self): return -self.ref()
-    def __lt__(self, o): return self.ref() < o
-    def __le__(self, o): return self.ref() <= o
-    def __gt__(self, o): return self.ref() > o
-    def __ge__(self, o): return self.ref() >= o
-    def __getitem__(self, i): return self.ref()[i]
-    __hash__ = object.__hash__
+    def _operand(self) -> VarRef:
+        return self.ref()
 
-    def __bool__(self):
-        raise TypeError("IR variables have no truth value; use If(...) in the IR")
+    __hash__ = object.__hash__
 
 
 class Stmt:
