@@ -28,7 +28,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .ir import (BOOL, COLOR, FLOAT, FLOAT2, FLOAT3, FLOAT4, INT, MATRIX, NORMAL, POINT,
-                 STRING, TRIPLES, VECTOR, Expr, IRType)
+                 VECTOR, Expr, IRType)
 
 
 @dataclass(frozen=True)
@@ -461,7 +461,8 @@ _register("texture", _fixed(FLOAT4), context=True,
           doc="texture(file, st, wrapS, wrapT, sourceColorSpace, fallback) -> rgba; "
               "the footprint comes from the derivatives of st")
 _register("texture_valid", _fixed(BOOL), context=True,
-          doc="texture_valid(file): the file could be read (else UsdUVTexture's fallback)")
+          doc="texture_valid(file, sourceColorSpace): the file could be read (else "
+              "UsdUVTexture's fallback)")
 _register("surface_tangent", _fixed(VECTOR), context=True,
           doc="surface_tangent(varname, axis): dP/d(primvar[axis]) on the triangle")
 _register("shadow", _fixed(FLOAT), context=True,

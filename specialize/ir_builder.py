@@ -42,6 +42,8 @@ class ProgramBuilder:
         if existing is not None:
             if existing.type != type:
                 raise TypeError(f"parameter {name} declared as {existing.type} and {type}")
+            if existing.path != path:
+                raise ValueError(f"parameter {name} declared for {existing.path!r} and {path!r}")
             return existing
         p = Param(name, type, default, path)
         self._params[name] = p

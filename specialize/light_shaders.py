@@ -61,7 +61,7 @@ TYPE_INPUTS = {
     "rect": {"width": (FLOAT, 1.0), "height": (FLOAT, 1.0), "texture:file": (STRING, "")},
     "disk": {"radius": (FLOAT, 0.5)},
     "cylinder": {"length": (FLOAT, 1.0), "radius": (FLOAT, 0.5)},
-    "distant": {"angle": (FLOAT, 0.53)},
+    "distant": {"angle": (FLOAT, 0.53), "intensity": (FLOAT, 50000.0)},
     "dome": {"texture:file": (STRING, "")},
 }
 SHAPING_INPUTS = {
@@ -129,7 +129,8 @@ def lower_light(light: Any, samples: int = 4, diagnostics: Diagnostics | None = 
 
     point_like = ((light.type == "sphere" and bool(light.params.get("treatAsPoint", False)))
                   or (light.type == "cylinder" and bool(light.params.get("treatAsLine", False))))
-    count = 1 if point_like and light.type == "sphere" else max(1, int(samples))
+    parallel = light.type == "distant" and float(light.params.get("angle", 0.53)) == 0.0
+    count = 1 if (point_like and light.type == "sphere") or parallel else max(1, int(samples))
 
     b = ProgramBuilder(f"{light.path}:light", "light", source=light.path)
     params = {name: b.param(uniform_name(name), t, bindings[uniform_name(name)],
@@ -336,7 +337,7 @@ def _rect(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool) -> 
         st = call("make_float2", 1.0 - u[0], 1.0 - u[1])
         texel = call("texture", p["texture:file"], st, "clamp", "clamp", "auto",
                      (1.0, 1.0, 1.0, 1.0))
-        cl = select(call("texture_valid", p["texture:file"]),
+        cl = select(call("texture_valid", p["texture:file"], "auto"),
                     cl * call("to_color", call("xyz", texel)), cl)
     _finish(b, p, light_dir, cl, sample_point)
 

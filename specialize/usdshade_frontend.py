@@ -37,7 +37,8 @@ from .ir_builder import ProgramBuilder, call
 from .shader_registry import PRIMVAR_READER_IDS
 from .usdshade_nodes import (PREVIEW_SURFACE_INPUTS, PREVIEW_SURFACE_TOKENS,
                              PRIMVAR_READER_TYPES, TRANSFORM2D_INPUTS, UV_TEXTURE_INPUTS,
-                             UV_TEXTURE_TOKENS, NormalMapFrame, preview_surface,
+                             UV_TEXTURE_TOKEN_VALUES, UV_TEXTURE_TOKENS, NormalMapFrame,
+                             preview_surface,
                              primvar_reader, transform_2d, uv_texture)
 
 FALLBACK_MATERIAL_PATH = "<fallback:displayColor>"
@@ -76,11 +77,8 @@ def lower_material(material: Any, diagnostics: Diagnostics | None = None) -> Mat
         lowering = _NetworkLowering(material, b, diagnostics)
         inputs = {name: lowering.input_expr(node, name, t, default)
                   for name, (t, default) in PREVIEW_SURFACE_INPUTS.items()}
-        mode = lowering.token(node, "opacityMode", PREVIEW_SURFACE_TOKENS["opacityMode"])
-        if mode not in ("transparent", "presence"):
-            diagnostics.warn("bad-value", f"{node.path}.inputs:opacityMode",
-                             f"unknown opacityMode {mode!r}; using 'transparent'")
-            mode = "transparent"
+        mode = lowering.token(node, "opacityMode", PREVIEW_SURFACE_TOKENS["opacityMode"],
+                              ("transparent", "presence"))
         frame = lowering.normal_map_frame(node) if kind == "surface" else None
         preview_surface(b, inputs, mode, frame)
         if kind == "surface":
@@ -111,16 +109,21 @@ def fallback_material_programs() -> MaterialPrograms:
 
 
 def _statically_opaque(node: Any) -> bool:
-    opacity = node.inputs.get("opacity")
+    """Opacity is a known constant >= 1 (or at or above a cut-out threshold)."""
+    def value_of(name: str) -> float | None:
+        inp = node.inputs.get(name)
+        if inp is not None and inp.connection is not None:
+            return None
+        if inp is None or inp.value is None:
+            return float(PREVIEW_SURFACE_INPUTS[name][1])
+        return float(inp.value)
+
+    opacity, threshold = value_of("opacity"), value_of("opacityThreshold")
     if opacity is None:
-        return True
-    if opacity.connection is not None:
         return False
-    threshold = node.inputs.get("opacityThreshold")
-    value = float(opacity.value)
-    if threshold is not None and threshold.connection is None and float(threshold.value) > 0:
-        return value >= float(threshold.value)
-    return value >= 1.0
+    if threshold is None:
+        return opacity >= 1.0
+    return opacity >= threshold if threshold > 0 else opacity >= 1.0
 
 
 class _NetworkLowering:
@@ -133,6 +136,7 @@ class _NetworkLowering:
         self.node_outputs: dict[str, dict[str, Expr] | None] = {}
         self.unsupported: set[str] = set()
         self._visiting: set[str] = set()
+        self._names: dict[str, str] = {}  # attribute path -> uniform name
 
     # ------------------------------------------------------------ inputs
     def input_expr(self, node: Any, name: str, t: IRType, default: Any) -> Expr:
@@ -150,13 +154,22 @@ class _NetworkLowering:
         else:
             value = default if inp is None or inp.value is None else inp.value
         path = inp.param_path if inp is not None and inp.param_path else f"{node.path}.inputs:{name}"
-        return self.b.param(self._uniform_name(node, name), t, _convert_value(value, t, path), path)
+        return self.b.param(self._uniform_name(node, name, path), t,
+                            _convert_value(value, t, path), path)
 
-    def token(self, node: Any, name: str, default: str) -> str:
+    def token(self, node: Any, name: str, default: str,
+              allowed: tuple[str, ...] | None = None) -> str:
+        """A compile-time token; a value outside ``allowed`` warns at the
+        attribute and falls back to ``default``."""
         inp = node.inputs.get(name)
         if inp is None or inp.value is None:
             return default
-        return str(inp.value)
+        value = str(inp.value)
+        if allowed is not None and value not in allowed:
+            self.diag.warn("bad-value", f"{node.path}.inputs:{name}",
+                           f"unknown {name} {value!r}; using {default!r}")
+            return default
+        return value
 
     def connected_output(self, conn: Any, consumer: str) -> Expr | None:
         outputs = self.node_output_exprs(conn.node)
@@ -192,7 +205,8 @@ class _NetworkLowering:
         sid = node.shader_id
         if sid == "UsdUVTexture":
             inputs = {n: self.input_expr(node, n, t, d) for n, (t, d) in UV_TEXTURE_INPUTS.items()}
-            tokens = {n: self.token(node, n, d) for n, d in UV_TEXTURE_TOKENS.items()}
+            tokens = {n: self.token(node, n, d, UV_TEXTURE_TOKEN_VALUES.get(n))
+                      for n, d in UV_TEXTURE_TOKENS.items()}
             return uv_texture(inputs, tokens)
         if sid == "UsdTransform2d":
             inputs = {n: self.input_expr(node, n, t, d) for n, (t, d) in TRANSFORM2D_INPUTS.items()}
@@ -247,10 +261,20 @@ class _NetworkLowering:
                            "displacement is not supported and is ignored")
 
     # --------------------------------------------------------------- names
-    def _uniform_name(self, node: Any, name: str) -> str:
+    def _uniform_name(self, node: Any, name: str, path: str) -> str:
+        """A GLSL-safe parameter name, unique per attribute path (two paths
+        that sanitize alike get a numeric suffix)."""
+        if path in self._names:
+            return self._names[path]
         rel = node.path[len(self.material.path):] if node.path.startswith(self.material.path) \
             else node.path
-        return re.sub(r"[^0-9A-Za-z_]", "_", f"{rel.strip('/')}__{name}") or name
+        base = re.sub(r"[^0-9A-Za-z_]", "_", f"{rel.strip('/')}__{name}") or name
+        taken = set(self._names.values())
+        unique, suffix = base, 1
+        while unique in taken:
+            unique, suffix = f"{base}_{suffix}", suffix + 1
+        self._names[path] = unique
+        return unique
 
 
 def _coerce(expr: Expr, t: IRType) -> Expr | None:

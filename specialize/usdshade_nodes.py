@@ -72,6 +72,9 @@ UV_TEXTURE_INPUTS: dict[str, tuple[ir.IRType, object]] = {
 }
 UV_TEXTURE_TOKENS = {"file": "", "wrapS": "useMetadata", "wrapT": "useMetadata",
                      "sourceColorSpace": "auto"}
+WRAP_MODES = ("black", "clamp", "repeat", "mirror", "useMetadata")
+UV_TEXTURE_TOKEN_VALUES = {"wrapS": WRAP_MODES, "wrapT": WRAP_MODES,
+                           "sourceColorSpace": ("raw", "sRGB", "auto")}
 
 TRANSFORM2D_INPUTS: dict[str, tuple[ir.IRType, object]] = {
     "in": (FLOAT2, (0.0, 0.0)),
@@ -102,8 +105,8 @@ def uv_texture(inputs: dict[str, Expr], tokens: dict[str, str]) -> dict[str, Exp
     file = tokens["file"]
     texel = call("texture", file, inputs["st"], tokens["wrapS"], tokens["wrapT"],
                  tokens["sourceColorSpace"], inputs["fallback"])
-    rgba = select(call("texture_valid", file), texel * inputs["scale"] + inputs["bias"],
-                  inputs["fallback"])
+    valid = call("texture_valid", file, tokens["sourceColorSpace"])
+    rgba = select(valid, texel * inputs["scale"] + inputs["bias"], inputs["fallback"])
     return {"rgba": rgba, "rgb": call("to_float3", call("xyz", rgba)),
             "r": rgba[0], "g": rgba[1], "b": rgba[2], "a": rgba[3]}
 
@@ -195,10 +198,12 @@ def preview_surface(b: ProgramBuilder, inputs: dict[str, Expr], opacity_mode: st
     ng = normalize(b.global_("Ng"))
     incident = b.global_("I")
     view = b.var("V", -incident)
-    # Double-sided back faces: shade the side facing the eye.
-    nf = b.var("Nf", call("faceforward", nn, incident, ng))
+    # Perturb the normal on the front side (oriented with Ng), then turn it
+    # to the eye: a double-sided back face shows the flipped bumped normal.
+    nf = b.var("Nf", select(dot(nn, ng) < 0.0, -nn, nn))
     if normal_frame is not None:
         _perturbed_normal(b, nf, inputs["normal"], normal_frame)
+    b.set(nf, call("faceforward", nf.ref(), incident, ng))
 
     diffuse_color = inputs["diffuseColor"]
     metallic = saturate(inputs["metallic"])
@@ -260,5 +265,5 @@ def _effective_opacity(inputs: dict[str, Expr]) -> Expr:
 
 
 __all__ = ["PREVIEW_SURFACE_INPUTS", "PREVIEW_SURFACE_TOKENS", "UV_TEXTURE_INPUTS",
-           "UV_TEXTURE_TOKENS", "TRANSFORM2D_INPUTS", "PRIMVAR_READER_TYPES", "NormalMapFrame",
+           "UV_TEXTURE_TOKENS", "UV_TEXTURE_TOKEN_VALUES", "WRAP_MODES", "TRANSFORM2D_INPUTS", "PRIMVAR_READER_TYPES", "NormalMapFrame",
            "uv_texture", "transform_2d", "primvar_reader", "preview_surface"]

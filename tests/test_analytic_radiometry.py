@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 import pytest
-from pxr import UsdGeom, UsdLux
+from pxr import UsdLux
 
 from lightspeed.bake.pixel_filter import PixelFilter
 from lightspeed.bake.reference_render import ReferenceSettings, render_reference

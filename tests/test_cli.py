@@ -11,9 +11,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 from PIL import Image
-from pxr import Gf, Sdf, UsdGeom
+from pxr import Gf, UsdGeom
 
 from lightspeed.bake.image_output import read_exr_parts
 from lightspeed.cli import main

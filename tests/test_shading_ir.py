@@ -348,12 +348,14 @@ def test_output_assigned_two_widths_raises_type_error():
         b.output("Ci", 1.0)
 
 
-def test_parameter_reuse_returns_the_same_node_and_checks_type():
+def test_parameter_reuse_returns_the_same_node_and_checks_type_and_path():
     b = ProgramBuilder("t", "surface")
     p = b.param("roughness", FLOAT, 0.5, "/M.inputs:roughness")
-    assert b.param("roughness", FLOAT, 0.9) is p
+    assert b.param("roughness", FLOAT, 0.9, "/M.inputs:roughness") is p
     with pytest.raises(TypeError):
-        b.param("roughness", COLOR, (0.0, 0.0, 0.0))
+        b.param("roughness", COLOR, (0.0, 0.0, 0.0), "/M.inputs:roughness")
+    with pytest.raises(ValueError):  # one name, two attributes: a silent alias
+        b.param("roughness", FLOAT, 0.5, "/Other.inputs:roughness")
     b.output("Ci", color(p))
     prog = b.build()
     assert prog.params == {"roughness": p} and p.path == "/M.inputs:roughness"

@@ -17,8 +17,8 @@ from lightspeed.bake.reference_render import ReferenceSettings, render_reference
 from lightspeed.delegate.scene_sync import sync_stage
 from lightspeed.specialize.diagnostics import Diagnostics
 
-from test_usd_wg_stages_sync import (ASSETS, SESSION_CAMERA, STAGES, add_session_camera,
-                                     has_camera, has_gprims, require_assets, stage_ids)
+from test_usd_wg_stages_sync import (SESSION_CAMERA, STAGES, add_session_camera, has_camera,
+                                     has_gprims, require_assets, stage_ids)
 
 
 @pytest.mark.parametrize("stage_path", STAGES or [None], ids=stage_ids())
