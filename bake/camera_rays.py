@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .scene import Camera
+from .vec3 import length3
 
 
 @dataclass
@@ -128,7 +129,7 @@ def camera_rays(camera: Camera, film: np.ndarray, lens: np.ndarray, bucket: np.n
             focus = dir_cam * camera.focus_distance  # on the plane z = -focusDistance
             origin_cam = np.column_stack([np.asarray(lens, np.float64) * lens_radius, np.zeros(n)])
             dir_cam = focus - origin_cam
-    length = np.linalg.norm(dir_cam, axis=-1)
+    length = length3(dir_cam)
     dir_cam = dir_cam / length[:, None]
     # Clipping planes are depths along -Z; convert to distances along the ray.
     dz = np.maximum(-dir_cam[:, 2], 1e-12)
@@ -139,7 +140,7 @@ def camera_rays(camera: Camera, film: np.ndarray, lens: np.ndarray, bucket: np.n
     xf = transforms[np.minimum(np.asarray(bucket, np.int64), len(transforms) - 1)]
     origins = np.einsum("ni,nij->nj", origin_cam, xf[:, :3, :3]) + xf[:, 3, :3] - render_origin
     directions = np.einsum("ni,nij->nj", dir_cam, xf[:, :3, :3])
-    directions /= np.linalg.norm(directions, axis=-1)[:, None]
+    directions /= length3(directions)[:, None]
     origins = origins + directions * start[:, None]
     return CameraRays(origins.astype(np.float32), directions.astype(np.float32),
                       tmax.astype(np.float32), start.astype(np.float32))

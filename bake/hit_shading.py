@@ -30,6 +30,7 @@ from lightspeed.specialize.usdshade_frontend import MaterialPrograms
 from .camera_rays import camera_rays
 from .ray_tracer import RayTracer
 from .scene import Camera, Scene
+from .vec3 import dot3, unit3
 
 MAX_DERIVATIVE = 1e3  # footprints past this (grazing silhouettes) are clamped
 
@@ -232,9 +233,7 @@ class HitShading:
             return {}, None
         derivatives = {}
         db = []
-        g11 = np.sum(e1 * e1, -1)
-        g12 = np.sum(e1 * e2, -1)
-        g22 = np.sum(e2 * e2, -1)
+        g11, g12, g22 = dot3(e1, e1), dot3(e1, e2), dot3(e2, e2)
         det = g11 * g22 - g12 * g12
         safe = np.where(np.abs(det) > 1e-30, det, 1.0)
         for axis in (0, 1):
@@ -242,15 +241,14 @@ class HitShading:
             film[:, axis] += self.sample_spacing
             rays = camera_rays(self.camera, film, hits.lens, hits.bucket, self.width, self.height,
                                self.tracer.origin, self.depth_of_field)
-            denom = np.sum(ng * rays.directions, -1)
+            denom = dot3(ng, rays.directions)
             safe_denom = np.where(np.abs(denom) > 1e-8, denom, 1e-8)
-            t = np.sum(ng * (p - rays.origins), -1) / safe_denom
+            t = dot3(ng, p - rays.origins) / safe_denom
             dp = rays.origins + rays.directions * t[:, None] - p
             limit = MAX_DERIVATIVE * self.tracer.epsilon(p)[:, None] / 2e-5
             dp = np.clip(dp, -limit, limit).astype(np.float32)
             derivatives[("P", axis)] = dp
-            r1 = np.sum(e1 * dp, -1)
-            r2 = np.sum(e2 * dp, -1)
+            r1, r2 = dot3(e1, dp), dot3(e2, dp)
             db.append(np.stack([(g22 * r1 - g12 * r2) / safe, (g11 * r2 - g12 * r1) / safe],
                                axis=-1).astype(np.float32))
         return derivatives, (db[0], db[1])
@@ -274,5 +272,4 @@ class HitShading:
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
-    length = np.linalg.norm(v, axis=-1, keepdims=True)
-    return np.where(length > 0, v / np.where(length > 0, length, 1.0), 0.0).astype(np.float32)
+    return unit3(np.asarray(v, np.float32))

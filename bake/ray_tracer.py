@@ -25,6 +25,7 @@ from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
 from .scene import Scene
+from .vec3 import length3
 
 MAX_TRANSMISSION_LAYERS = 16
 
@@ -107,7 +108,7 @@ class RayTracer:
     def epsilon(self, positions: np.ndarray) -> np.ndarray:
         """A ray offset relative to the distance from the camera, so it
         scales with the shot (scenes from millimetres to kilometres)."""
-        return 2e-5 * (np.linalg.norm(positions, axis=-1) + 1e-3 * self.scene_scale)
+        return 2e-5 * (length3(positions) + 1e-3 * self.scene_scale)
 
     # --------------------------------------------------------------- queries
     def intersect(self, origins: np.ndarray, directions: np.ndarray, tmax: np.ndarray,
@@ -187,7 +188,7 @@ class RayTracer:
         remaining = np.broadcast_to(np.asarray(tmax, np.float32), (n,)).copy()
         buckets = np.broadcast_to(np.asarray(buckets, np.int64), (n,))
         active = np.arange(n)
-        dir_len = np.linalg.norm(directions, axis=-1)
+        dir_len = length3(directions)
         for _ in range(MAX_TRANSMISSION_LAYERS):
             if len(active) == 0:
                 break

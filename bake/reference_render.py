@@ -39,6 +39,7 @@ from .hit_shading import HitShading, SurfaceHits
 from .pixel_filter import PixelFilter
 from .ray_tracer import RayHits, RayTracer
 from .scene import Scene
+from .vec3 import dot3, length3
 from .visibility import HitLists, trace_visibility
 
 ALL_LIGHTS = "all"
@@ -87,9 +88,13 @@ class RenderResult:
 
 
 class _RayCounter:
+    """Rays cast and the seconds spent casting them, by kind (a segment
+    continued through a transparent surface counts as another ray)."""
+
     def __init__(self):
         self.camera = 0
         self.shadow = 0
+        self.shadow_seconds = 0.0
 
 
 def lower_scene_materials(scene: Scene, diagnostics: Diagnostics) -> dict[str | None, MaterialPrograms]:
@@ -183,12 +188,21 @@ def render_reference(scene: Scene, settings: ReferenceSettings = ReferenceSettin
         "width": width, "height": height, "samples_per_pixel": samples.spp,
         "visibility_samples": samples.count, "hits": hits.count,
         "camera_rays": rays.camera, "shadow_rays": rays.shadow,
+        "camera_rays_per_second": rays.camera / max(timings["visibility"], 1e-9),
+        "shadow_rays_per_second": rays.shadow / max(rays.shadow_seconds, 1e-9),
+        "peak_memory_mb": _peak_memory_mb(),
         "lights": len(scene.lights), "meshes": len(scene.meshes),
         "triangles": int(sum(m.triangle_count for m in scene.meshes)),
         "motion_times": len(scene.motion_times), "seconds": timings,
     }
     return RenderResult(width, height, beauty.astype(np.float32), depth, normal, prim_id,
                         light_images, stats)
+
+
+def _peak_memory_mb() -> float:
+    """Peak resident memory of this process so far (Linux reports KiB)."""
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def _install_shadow_queries(services: ShadingServices, scene: Scene, tracer: RayTracer,
@@ -207,18 +221,21 @@ def _install_shadow_queries(services: ShadingServices, scene: Scene, tracer: Ray
     def trace(points: ShadingPoints, p: np.ndarray, direction: np.ndarray, tmax: np.ndarray,
               light_index: int) -> np.ndarray:
         ng = points.global_value("Ng")
-        side = np.where(np.sum(ng * direction, -1) >= 0, 1.0, -1.0)[:, None]
+        side = np.where(dot3(ng, direction) >= 0, 1.0, -1.0)[:, None]
         eps = tracer.epsilon(p)
         origin = p + ng * (side * eps[:, None])
         rays.shadow += len(p)
-        return tracer.transmission(origin, direction, np.maximum(tmax - eps, 0.0),
-                                   points.global_value("time_bucket"), casts[light_index],
-                                   shading.mesh_opaque, opacity_at)
+        start = time.perf_counter()
+        transmit = tracer.transmission(origin, direction, np.maximum(tmax - eps, 0.0),
+                                       points.global_value("time_bucket"), casts[light_index],
+                                       shading.mesh_opaque, opacity_at)
+        rays.shadow_seconds += time.perf_counter() - start
+        return transmit
 
     def shadow(points, p, target, light_index):
         p = np.asarray(p, np.float32)
         to_target = np.asarray(target, np.float32) - p
-        dist = np.linalg.norm(to_target, axis=-1)
+        dist = length3(to_target)
         direction = to_target / np.maximum(dist, 1e-30)[:, None]
         return trace(points, p, direction, dist * (1.0 - 1e-4), light_index)
 

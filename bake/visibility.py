@@ -27,6 +27,7 @@ from .camera_rays import CameraRays, CameraSamples, camera_rays
 from .hit_shading import HitShading, SurfaceHits
 from .ray_tracer import RayTracer
 from .scene import Camera
+from .vec3 import dot3
 
 MAX_LAYERS = 32
 
@@ -107,7 +108,7 @@ def trace_visibility(camera: Camera, samples: CameraSamples, tracer: RayTracer,
                 sel = idx[mesh[idx] == m]
                 c = tracer.vertices(int(m), tri[sel], buckets[sel])
                 ng = np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])
-                facing_away[sel] = np.sum(ng * directions[rows[sel]], axis=-1) > 0
+                facing_away[sel] = dot3(ng, directions[rows[sel]]) > 0
         visible = np.nonzero(~facing_away)[0]
         alpha = np.zeros(len(rows), np.float32)
         if len(visible):

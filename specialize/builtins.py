@@ -40,12 +40,23 @@ class Builtin:
     context: bool = False
     cache_required: bool = False
     doc: str = ""
+    binder: Callable | None = None
+
+    def bind(self, types: Sequence[IRType]) -> Callable:
+        """``evaluate`` specialised to one call site's argument types, so the
+        interpreter does the type-dependent work once per node, not per run."""
+        if self.binder is not None:
+            return self.binder(tuple(types))
+        evaluate, types = self.evaluate, list(types)
+        return lambda values: evaluate(values, types)
 
 
 BUILTINS: dict[str, Builtin] = {}
 
 
 def _register(name: str, result_type, evaluate=None, derivative=None, **kw) -> None:
+    if evaluate is not None and hasattr(evaluate, "binder"):
+        kw.setdefault("binder", evaluate.binder)
     BUILTINS[name] = Builtin(name, result_type, evaluate, derivative, **kw)
 
 
@@ -104,6 +115,16 @@ def _elementwise(fn):
     def evaluate(values, types):
         width = max(t.width for t in types)
         return fn(*_lift(values, types, width))
+
+    def binder(types):
+        width = max(t.width for t in types)
+        lift = tuple(width > 1 and t.width == 1 for t in types)
+        if not any(lift):
+            return lambda values: fn(*values)
+        return lambda values: fn(*[np.asarray(v)[..., None] if up else v
+                                   for v, up in zip(values, lift)])
+
+    evaluate.binder = binder
     return evaluate
 
 

@@ -165,10 +165,13 @@ def _report_non_finite(value: np.ndarray, program: Program, name: str,
 
 @dataclass
 class _LoopState:
-    """Per-lane loop control: lanes that executed `break` or `continue`."""
+    """Per-lane loop control: lanes that executed `break` or `continue`.
+    ``version`` counts changes, so blocks recompute their active lanes only
+    after loop control actually ran."""
 
     broken: np.ndarray
     continued: np.ndarray
+    version: int = 0
 
     @property
     def stopped(self) -> np.ndarray:
@@ -205,6 +208,8 @@ class _Execution:
         self.derivative_memo: dict[tuple[int, int], tuple[np.ndarray, np.ndarray | None]] = {}
         self.light_values: dict[str, np.ndarray] = {}
         self._pure: dict[int, bool] = {}
+        self._last_mask: np.ndarray | None = None
+        self._last_all = False
 
     # ------------------------------------------------------------ driving
     def run_single(self) -> dict[str, np.ndarray]:
@@ -248,10 +253,18 @@ class _Execution:
 
     # --------------------------------------------------------- statements
     def exec_block(self, block, env: _Env, mask: np.ndarray, loop: _LoopState | None) -> None:
+        version = None
+        active = mask
         for stmt in block:
-            active = mask if loop is None else mask & ~loop.stopped
-            if not active.any():
-                return
+            if loop is not None and loop.version != version:
+                version = loop.version
+                active = mask & ~loop.stopped
+                if not active.any():
+                    return
+            elif version is None and loop is None:
+                version = -1
+                if not active.any():
+                    return
             self.exec_stmt(stmt, env, active, loop)
 
     def exec_stmt(self, stmt, env: _Env, mask: np.ndarray, loop: _LoopState | None) -> None:
@@ -280,6 +293,7 @@ class _Execution:
                 if not active.any():
                     break
                 state.continued[:] = False
+                state.version += 1
                 env.values[stmt.var.id] = np.int64(i)
                 self.exec_block(stmt.body, env, active, state)
         elif isinstance(stmt, While):
@@ -294,6 +308,7 @@ class _Execution:
                 if not active.any():
                     break
                 state.continued[:] = False
+                state.version += 1
                 self.exec_block(stmt.body, env, active, state)
             else:
                 still = mask & ~state.broken
@@ -306,18 +321,27 @@ class _Execution:
             if loop is None:
                 raise RuntimeError("break outside a loop")
             loop.broken |= mask
+            loop.version += 1
         elif isinstance(stmt, Continue):
             if loop is None:
                 raise RuntimeError("continue outside a loop")
             loop.continued |= mask
+            loop.version += 1
         elif isinstance(stmt, Illuminance):
             self.exec_light_loop(stmt, {None: env}, mask, self.lights)
         else:
             raise TypeError(f"unknown statement {stmt!r}")
 
+    def _all(self, mask: np.ndarray) -> bool:
+        """mask.all(), remembered for the last mask seen (consecutive
+        statements of a block share theirs)."""
+        if self._last_mask is not mask:
+            self._last_mask, self._last_all = mask, bool(mask.all())
+        return self._last_all
+
     def _merge(self, value, old, mask: np.ndarray, t: ir.IRType):
         value = np.asarray(value)
-        if mask.all():
+        if mask is self.full or self._all(mask):
             return value
         shape = self._shape(t)
         if old is None:
@@ -352,6 +376,7 @@ class _Execution:
                         continue
                     running = True
                     state.continued[:] = False
+                    state.version += 1
                     self.exec_block(stmt.body, env, active, state)
                 if not running:
                     break
@@ -465,7 +490,10 @@ class _Execution:
                 v, c = self._eval(arg, env, mask)
                 values.append(v)
                 coverage = _and_coverage(coverage, c)
-            return builtin.evaluate(values, [a.type for a in expr.args]), coverage
+            bound = expr.__dict__.get("_bound")
+            if bound is None:
+                bound = expr.__dict__["_bound"] = builtin.bind([a.type for a in expr.args])
+            return bound(values), coverage
         raise TypeError(f"unknown expression {expr!r}")
 
     # ------------------------------------------------- renderer built-ins
