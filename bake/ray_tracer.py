@@ -17,6 +17,7 @@ a plain occlusion test - when every candidate occluder is opaque and casts.
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Callable
 
@@ -81,6 +82,9 @@ class RayTracer:
         else:
             self.scene_scale = 1.0
         self.prim_ids = np.array([m.prim_id for m in scene.meshes], dtype=np.int64)
+        # Rays cast and seconds spent in the BVH queries, for throughput stats.
+        self.rays_cast = 0
+        self.seconds = 0.0
 
     def _build(self, mesh_ids: list[int], bucket: int):
         bvh = rtcore_scene.EmbreeScene()
@@ -121,6 +125,8 @@ class RayTracer:
                          np.zeros(n, np.int64), np.zeros(n, np.float32), np.zeros(n, np.float32))
         if n == 0:
             return result
+        start = time.perf_counter()
+        self.rays_cast += n
         self._merge(result, self._static, origins, directions, tmax, np.arange(n))
         if self._moving:
             buckets = np.broadcast_to(np.asarray(buckets, np.int64), (n,))
@@ -128,6 +134,7 @@ class RayTracer:
                 rows = np.nonzero(buckets == b)[0]
                 self._merge(result, self._moving[int(b)], origins[rows], directions[rows],
                             np.minimum(tmax[rows], result.t[rows]), rows)
+        self.seconds += time.perf_counter() - start
         return result
 
     @staticmethod
@@ -153,6 +160,8 @@ class RayTracer:
         blocked = np.zeros(n, bool)
         if n == 0:
             return blocked
+        start = time.perf_counter()
+        self.rays_cast += n
         bvh, geom_to_mesh = self._static
         if len(geom_to_mesh):
             blocked |= bvh.run(origins, directions, dists=tmax, query="OCCLUDED") >= 0
@@ -164,6 +173,7 @@ class RayTracer:
                 if len(rows) and len(geom_to_mesh):
                     blocked[rows] |= bvh.run(origins[rows], directions[rows], dists=tmax[rows],
                                              query="OCCLUDED") >= 0
+        self.seconds += time.perf_counter() - start
         return blocked
 
     def transmission(self, origins: np.ndarray, directions: np.ndarray, tmax: np.ndarray,

@@ -87,16 +87,6 @@ class RenderResult:
     stats: dict = field(default_factory=dict)
 
 
-class _RayCounter:
-    """Rays cast and the seconds spent casting them, by kind (a segment
-    continued through a transparent surface counts as another ray)."""
-
-    def __init__(self):
-        self.camera = 0
-        self.shadow = 0
-        self.shadow_seconds = 0.0
-
-
 def lower_scene_materials(scene: Scene, diagnostics: Diagnostics) -> dict[str | None, MaterialPrograms]:
     """IR programs for every material the meshes use (None: the fallback)."""
     materials: dict[str | None, MaterialPrograms] = {None: fallback_material_programs()}
@@ -138,9 +128,8 @@ def render_reference(scene: Scene, settings: ReferenceSettings = ReferenceSettin
     services.light_links = {i: light.light_link for i, light in enumerate(scene.lights)}
     shading = HitShading(scene, tracer, materials, services, scene.camera, width, height,
                          settings.samples, dof)
-    rays = _RayCounter()
     if settings.shadows:
-        _install_shadow_queries(services, scene, tracer, shading, rays)
+        _install_shadow_queries(services, scene, tracer, shading)
     lights = [LightInstance(lp.program, render_space_light(lp, origin), lp.samples, i, lp.path)
               for i, lp in enumerate(light_programs)]
     timings["setup"] = time.perf_counter() - clock
@@ -151,7 +140,7 @@ def render_reference(scene: Scene, settings: ReferenceSettings = ReferenceSettin
                                       len(scene.motion_times))
     hits = trace_visibility(scene.camera, samples, tracer, shading, seed=settings.seed,
                             opacity_threshold=settings.opacity_threshold, depth_of_field=dof)
-    rays.camera = samples.count + hits.count
+    camera_rays, camera_seconds = tracer.rays_cast, tracer.seconds
     timings["visibility"] = time.perf_counter() - clock
     report("visibility", 1.0)
 
@@ -162,6 +151,9 @@ def render_reference(scene: Scene, settings: ReferenceSettings = ReferenceSettin
     _shade_hits(hits, shading, lights, sample_color, first_normal, diagnostics, report)
     _add_background(hits, scene, light_programs, origin, services, sample_color, diagnostics)
     timings["shading"] = time.perf_counter() - clock
+    # Every ray cast while shading is a shadow ray (segments continued
+    # through transparent occluders count as rays of their own).
+    shadow_rays, shadow_seconds = tracer.rays_cast - camera_rays, tracer.seconds - camera_seconds
 
     clock = time.perf_counter()
     filt = settings.pixel_filter
@@ -187,9 +179,9 @@ def render_reference(scene: Scene, settings: ReferenceSettings = ReferenceSettin
     stats = {
         "width": width, "height": height, "samples_per_pixel": samples.spp,
         "visibility_samples": samples.count, "hits": hits.count,
-        "camera_rays": rays.camera, "shadow_rays": rays.shadow,
-        "camera_rays_per_second": rays.camera / max(timings["visibility"], 1e-9),
-        "shadow_rays_per_second": rays.shadow / max(rays.shadow_seconds, 1e-9),
+        "camera_rays": camera_rays, "shadow_rays": shadow_rays,
+        "camera_rays_per_second": camera_rays / max(camera_seconds, 1e-9),
+        "shadow_rays_per_second": shadow_rays / max(shadow_seconds, 1e-9),
         "peak_memory_mb": _peak_memory_mb(),
         "lights": len(scene.lights), "meshes": len(scene.meshes),
         "triangles": int(sum(m.triangle_count for m in scene.meshes)),
@@ -206,7 +198,7 @@ def _peak_memory_mb() -> float:
 
 
 def _install_shadow_queries(services: ShadingServices, scene: Scene, tracer: RayTracer,
-                            shading: HitShading, rays: _RayCounter) -> None:
+                            shading: HitShading) -> None:
     """Ray-traced shadows with shadow linking and transparent occluders."""
     casts = [light.shadow_link[tracer.prim_ids] if len(tracer.prim_ids) else np.zeros(0, bool)
              for light in scene.lights]
@@ -224,13 +216,9 @@ def _install_shadow_queries(services: ShadingServices, scene: Scene, tracer: Ray
         side = np.where(dot3(ng, direction) >= 0, 1.0, -1.0)[:, None]
         eps = tracer.epsilon(p)
         origin = p + ng * (side * eps[:, None])
-        rays.shadow += len(p)
-        start = time.perf_counter()
-        transmit = tracer.transmission(origin, direction, np.maximum(tmax - eps, 0.0),
-                                       points.global_value("time_bucket"), casts[light_index],
-                                       shading.mesh_opaque, opacity_at)
-        rays.shadow_seconds += time.perf_counter() - start
-        return transmit
+        return tracer.transmission(origin, direction, np.maximum(tmax - eps, 0.0),
+                                   points.global_value("time_bucket"), casts[light_index],
+                                   shading.mesh_opaque, opacity_at)
 
     def shadow(points, p, target, light_index):
         p = np.asarray(p, np.float32)
