@@ -403,3 +403,97 @@ def test_shot_far_from_the_origin_renders_like_the_shot_at_the_origin(tmp_path):
 
     near, far = shot(0.0, "near.usda"), shot(1e5, "far.usda")
     assert np.allclose(near, far, rtol=2e-3, atol=1e-5)
+
+
+def test_deforming_points_are_motion_blurred_like_a_moving_transform(tmp_path):
+    stage = new_stage(tmp_path / "deform.usda")
+    cam = add_top_camera(stage, VIEW, (32, 8))
+    cam.CreateShutterOpenAttr(-0.25)
+    cam.CreateShutterCloseAttr(0.25)
+    square = emissive_square(stage)
+    points = np.array(square.GetPointsAttr().Get())
+    square.GetPointsAttr().Set([Gf.Vec3f(*(p + (-0.5, 0, 0))) for p in points], 0.75)
+    square.GetPointsAttr().Set([Gf.Vec3f(*(p + (0.5, 0, 0))) for p in points], 1.25)
+    result, scene, _ = render(stage, samples=4)
+    assert scene.mesh_by_path("/World/Square").moving
+    row = result.beauty[4, :, 0]
+    x = pixel_world_xy(VIEW, (32, 8))[4, :, 0]
+    assert np.allclose(row[np.abs(x) < 0.2], 0.5, atol=0.08)
+    assert row.sum() * (VIEW / 32) == pytest.approx(0.5, rel=0.05)
+
+
+# ---------------------------------------------------------------- shaping
+
+def point_light_stage(tmp_path, height=1.0, **shaping):
+    stage = ground_stage(tmp_path)
+    add_light(stage, "sphere", "/World/Spot", (0, 0, height), radius=0.1, intensity=100.0,
+              treatAsPoint=True, specular=0.0, **shaping)
+    return stage
+
+
+def single_sample_world_xy(seed=0):
+    """Where each pixel's one visibility sample lands (S = 1, seed 0): with a
+    box filter of width 1 the pixel is exactly that sample's value."""
+    from lightspeed.bake.camera_rays import generate_camera_samples
+
+    w, h = RES
+    film = generate_camera_samples(w, h, 1, seed, 1).film.reshape(h, w, 2)
+    return np.stack([(film[..., 0] / w - 0.5) * VIEW, (0.5 - film[..., 1] / h) * VIEW * h / w], -1)
+
+
+def point_light_expected(height, factor):
+    """rho/pi * I cos(theta) / d^2 * factor(theta_off, cos_off) for a spot
+    pointing down (its -Z axis) at the single sample positions."""
+    xy = single_sample_world_xy()
+    d2 = xy[..., 0] ** 2 + xy[..., 1] ** 2 + height ** 2
+    cos_off = height / np.sqrt(d2)
+    intensity = 100.0 * math.pi * 0.1 ** 2
+    radiance = lit(irradiance=intensity * cos_off / d2)
+    f = factor(np.arccos(cos_off), cos_off)
+    return radiance[..., None] * f if np.ndim(f) == 3 else radiance * f
+
+
+def test_cone_shaping_follows_one_minus_smoothstep_to_the_cutoff(tmp_path):
+    angle, softness = 30.0, 0.5
+    stage = point_light_stage(tmp_path, **{"shaping__cone__angle": angle,
+                                           "shaping__cone__softness": softness})
+    result, _, _ = render(stage, samples=1)
+    cutoff = math.radians(angle)
+    start = cutoff * (1 - softness)
+
+    def cone(theta, _):
+        t = np.clip((theta - start) / (cutoff - start), 0, 1)
+        return 1 - t * t * (3 - 2 * t)
+
+    expected = point_light_expected(1.0, cone)
+    assert np.allclose(result.beauty[..., 0], expected, rtol=1e-4, atol=1e-7)
+    assert (expected == 0).any() and (expected > 0).any()  # the cutoff is in view
+
+
+def test_focus_narrows_the_beam_towards_the_focus_tint(tmp_path):
+    tint = np.array([0.2, 0.0, 0.5])
+    stage = point_light_stage(tmp_path, **{"shaping__focus": 4.0,
+                                           "shaping__focusTint": tuple(tint)})
+    result, _, _ = render(stage, samples=1)
+
+    def focus(_, cos_off):
+        f = (np.abs(cos_off) ** 4.0)[..., None]
+        return tint * (1 - f) + f  # lerp(focusFactor, focusTint, white)
+
+    assert np.allclose(result.beauty[..., :3], point_light_expected(1.0, focus), rtol=1e-4)
+
+
+def test_ies_profile_scales_the_light_by_its_candela_distribution(tmp_path):
+    ies = tmp_path / "beam.ies"
+    # Axially symmetric: 1000 cd at nadir falling linearly to 0 at 60 degrees.
+    ies.write_text("IESNA:LM-63-2002\n[TEST] beam\nTILT=NONE\n"
+                   "1 1000 1 4 1 1 2 0 0 0\n1 1 0\n"
+                   "0 20 40 60\n0\n1000 666.667 333.333 0\n")
+    stage = point_light_stage(tmp_path, **{"shaping__ies__file": Sdf.AssetPath(str(ies))})
+    result, _, _ = render(stage, samples=1)
+
+    def profile(theta, _):  # peak-normalized: candela / 1000
+        return np.clip(1.0 - np.degrees(theta) / 60.0, 0, 1)
+
+    assert np.allclose(result.beauty[..., 0], point_light_expected(1.0, profile), rtol=1e-3,
+                       atol=1e-7)
