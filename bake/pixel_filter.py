@@ -86,21 +86,23 @@ class PixelFilter:
         if film.shape[0] != pixels * spp:
             raise ValueError("film positions do not match the resolution and samples per pixel")
         frac = film - np.floor(film)
+        names = list(values)
+        columns = [np.asarray(values[n], np.float64).reshape(pixels * spp, -1) for n in names]
+        splits = np.cumsum([c.shape[1] for c in columns])[:-1]
+        # All arrays side by side: one weighted sum per filter offset serves them all.
+        stacked = np.concatenate(columns, axis=1).reshape(pixels, spp, -1)
         weight_total = np.zeros((height, width))
-        totals = {name: np.zeros((height, width, np.asarray(v).reshape(pixels * spp, -1).shape[1]))
-                  for name, v in values.items()}
-        flat = {name: np.asarray(v, np.float64).reshape(pixels * spp, -1) for name, v in values.items()}
+        total = np.zeros((height, width, stacked.shape[2]))
         for dx, dy in self.offsets():
             w = self.weight_1d(frac[:, 0] - (dx + 0.5)) * self.weight_1d(frac[:, 1] - (dy + 0.5))
             if not w.any():
                 continue
-            w = w.astype(np.float64)
-            _shifted_add(weight_total, w.reshape(pixels, spp).sum(1).reshape(height, width), dx, dy)
-            for name, v in flat.items():
-                summed = (v * w[:, None]).reshape(pixels, spp, -1).sum(1)
-                _shifted_add(totals[name], summed.reshape(height, width, -1), dx, dy)
-        norm = np.maximum(weight_total, _WEIGHT_FLOOR)[..., None]
-        return {name: (total / norm).astype(np.float32) for name, total in totals.items()}
+            w = w.astype(np.float64).reshape(pixels, spp)
+            _shifted_add(weight_total, w.sum(1).reshape(height, width), dx, dy)
+            summed = np.einsum("ps,psc->pc", w, stacked)
+            _shifted_add(total, summed.reshape(height, width, -1), dx, dy)
+        image = (total / np.maximum(weight_total, _WEIGHT_FLOOR)[..., None]).astype(np.float32)
+        return dict(zip(names, np.split(image, splits, axis=2)))
 
 
 _WEIGHT_FLOOR = 1e-12  # pixels no sample reaches stay 0, not NaN

@@ -26,7 +26,7 @@ from typing import Any, Sequence
 from lightspeed.specialize.diagnostics import Diagnostics, LightspeedError
 
 DEFAULT_SAMPLES = 4
-DEMO_SAMPLES = 3
+DEMO_SAMPLES = 2
 
 
 class Progress:

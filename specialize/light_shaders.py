@@ -20,9 +20,10 @@ ShapingAPI multiplies by ``mix(focusTint, 1, |e.axis|^focus)``, the cone
 ``1 - smoothstep(theta_off, cutoff (1 - softness), cutoff)`` and the IES
 profile; ShadowAPI tints the shadowed part: ``Cl *= mix(shadow:color, 1, T)``.
 
-Sampling: spheres by the solid angle they subtend (uniform cone), rect, disk
-and cylinder by area, distant lights over their angular cone, the dome by its
-texture's importance (or cosine-weighted about the normal when untextured).
+Sampling: spheres by the solid angle they subtend (uniform cone), rect and
+disk by area, cylinders equiangularly along their axis (uniformly around it),
+distant lights over their angular cone, the dome by its texture's importance
+(or cosine-weighted about the normal when untextured).
 Samples are stratified per shading point (`sample_2d`), seeded by the
 point's ``seed`` and the light's index, so results are reproducible.
 
@@ -271,9 +272,11 @@ def _finish(b: ProgramBuilder, p: dict[str, Expr], light_dir: Expr, cl: Expr,
     b.output("light_specular", p["specular"])
 
 
-def _area_contribution(b, p, frame, light, sample_point, light_normal, area, one_sided=True):
+def _area_contribution(b, p, frame, light, sample_point, light_normal, area, inverse_pdf=None):
     """Contribution of an area sample at ``sample_point`` with emitting
-    normal ``light_normal``: Le cos_l A / (d^2 K)."""
+    normal ``light_normal``: Le cos_l / (pdf_area d^2 K); uniform sampling
+    (the default) has 1 / pdf_area = A."""
+    inverse_pdf = area if inverse_pdf is None else inverse_pdf
     to_light = b.var("to_light", sample_point - b.global_("P"))
     dist2 = vmax(dot(to_light.ref(), to_light.ref()), TINY)
     light_dir = b.var("Ldir", to_light.ref() / sqrt(dist2))
@@ -282,7 +285,7 @@ def _area_contribution(b, p, frame, light, sample_point, light_normal, area, one
     if light.has_shaping:
         le = le * _shaping(p, frame, -light_dir.ref())
     count = call("to_float", b.global_("light_sample_count"))
-    cl = select(cos_l > 0.0, le * (cos_l * area / (dist2 * count)), color(0.0))
+    cl = select(cos_l > 0.0, le * (cos_l * inverse_pdf / (dist2 * count)), color(0.0))
     return light_dir.ref(), cl
 
 
@@ -362,16 +365,38 @@ def _disk(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool) -> 
     _finish(b, p, light_dir, cl, sample_point)
 
 
+def _equiangular_along_axis(b: ProgramBuilder, frame: _LightFrame, length, radius, u0):
+    """A position along the cylinder's X axis, sampled uniformly in the angle
+    it subtends from P (Kulla and Fajardo's equiangular sampling), and its
+    density per unit length.  Points next to a long tube see most of their
+    light from the nearest stretch; uniform sampling along the length leaves
+    that to chance and speckles."""
+    local = call("transform_point", frame.to_local, b.global_("P"))
+    x0 = local[0]
+    h = b.var("axis_distance", vmax(sqrt(local[1] * local[1] + local[2] * local[2]), radius))
+    start = call("atan2", -0.5 * length - x0, h.ref())
+    end = call("atan2", 0.5 * length - x0, h.ref())
+    span = end - start
+    along = x0 + h.ref() * call("tan", start + span * u0)
+    offset = along - x0
+    density = h.ref() / (vmax(span, 1e-12) * (h.ref() * h.ref() + offset * offset))
+    # A vanishing length: uniform is exact and the angle span degenerates.
+    use_uniform = span < 1e-9
+    return (b.var("along", select(use_uniform, (u0 - 0.5) * length, along)),
+            b.var("along_density", select(use_uniform, 1.0 / vmax(length, TINY), density)))
+
+
 def _cylinder(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool) -> None:
     u = b.var("u", _sample(b))
     length, radius = p["length"], p["radius"]
-    along = (u[0] - 0.5) * length
+    along, density = _equiangular_along_axis(b, frame, length, radius, u[0])
     sx, sy, sz = frame.scale(0), frame.scale(1), frame.scale(2)
-    area = TWO_PI * radius * length * sx * sqrt(sy * sz)
+    area_scale = sx * sqrt(sy * sz)
+    area = TWO_PI * radius * length * area_scale
     count = call("to_float", b.global_("light_sample_count"))
     if point_like:
         # A line light: each length element radiates Le * 2r * sin(angle to axis).
-        sample_point = frame.point(along, 0.0, 0.0)
+        sample_point = frame.point(along.ref(), 0.0, 0.0)
         to_light = b.var("to_light", sample_point - b.global_("P"))
         dist2 = vmax(dot(to_light.ref(), to_light.ref()), TINY)
         light_dir = b.var("Ldir", to_light.ref() / sqrt(dist2))
@@ -380,14 +405,17 @@ def _cylinder(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool)
         le = _emitted_radiance(p, area)
         if light.has_shaping:
             le = le * _shaping(p, frame, -light_dir.ref())
-        cl = le * (2.0 * radius * sqrt(sy * sz) * length * sx * sin_axis / (dist2 * count))
+        cl = le * (2.0 * radius * sqrt(sy * sz) * sx * sin_axis
+                   / (dist2 * count * density.ref()))
         _finish(b, p, light_dir.ref(), cl, sample_point)
         return
     phi = TWO_PI * u[1]
     cphi, sphi = call("cos", phi), call("sin", phi)
-    sample_point = frame.point(along, radius * cphi, radius * sphi)
+    sample_point = frame.point(along.ref(), radius * cphi, radius * sphi)
+    # Density in area: (density along the axis) / (2 pi r), scaled to world.
+    inverse_pdf = TWO_PI * radius * area_scale / density.ref()
     light_dir, cl = _area_contribution(b, p, frame, light, sample_point,
-                                       frame.normal(0.0, cphi, sphi), area)
+                                       frame.normal(0.0, cphi, sphi), area, inverse_pdf)
     _finish(b, p, light_dir, cl, sample_point)
 
 
