@@ -87,7 +87,7 @@ class PixelFilter:
             raise ValueError("film positions do not match the resolution and samples per pixel")
         frac = film - np.floor(film)
         names = list(values)
-        columns = [np.asarray(values[n], np.float64).reshape(pixels * spp, -1) for n in names]
+        columns = [np.asarray(values[n], np.float32).reshape(pixels * spp, -1) for n in names]
         splits = np.cumsum([c.shape[1] for c in columns])[:-1]
         # All arrays side by side: one weighted sum per filter offset serves them all.
         stacked = np.concatenate(columns, axis=1).reshape(pixels, spp, -1)
@@ -97,8 +97,8 @@ class PixelFilter:
             w = self.weight_1d(frac[:, 0] - (dx + 0.5)) * self.weight_1d(frac[:, 1] - (dy + 0.5))
             if not w.any():
                 continue
-            w = w.astype(np.float64).reshape(pixels, spp)
-            _shifted_add(weight_total, w.sum(1).reshape(height, width), dx, dy)
+            w = w.astype(np.float32).reshape(pixels, spp)
+            _shifted_add(weight_total, w.sum(1, dtype=np.float64).reshape(height, width), dx, dy)
             summed = np.einsum("ps,psc->pc", w, stacked)
             _shifted_add(total, summed.reshape(height, width, -1), dx, dy)
         image = (total / np.maximum(weight_total, _WEIGHT_FLOOR)[..., None]).astype(np.float32)

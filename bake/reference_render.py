@@ -28,7 +28,7 @@ from typing import Callable
 import numpy as np
 
 from lightspeed.specialize.diagnostics import Diagnostics
-from lightspeed.specialize.interpreter import NO_LIGHTS, LightInstance, run_program
+from lightspeed.specialize.interpreter import ALL_LIGHTS, NO_LIGHTS, LightInstance, run_program
 from lightspeed.specialize.light_shaders import LightProgram, lower_light
 from lightspeed.specialize.shading_points import ShadingPoints, ShadingServices
 from lightspeed.specialize.usdshade_frontend import (MaterialPrograms,
@@ -42,7 +42,6 @@ from .scene import Scene
 from .vec3 import dot3, length3
 from .visibility import HitLists, trace_visibility
 
-ALL_LIGHTS = "all"
 SHADING_BATCH = 131072
 
 
@@ -146,7 +145,8 @@ def render_reference(scene: Scene, settings: ReferenceSettings = ReferenceSettin
 
     clock = time.perf_counter()
     configs = [ALL_LIGHTS, NO_LIGHTS] + list(range(len(lights)))
-    sample_color = {c: np.zeros((samples.count, 3), np.float64) for c in configs}
+    # float32 per sample: each sample sums a handful of hits.
+    sample_color = {c: np.zeros((samples.count, 3), np.float32) for c in configs}
     first_normal = np.zeros((samples.count, 3), np.float32)
     _shade_hits(hits, shading, lights, sample_color, first_normal, diagnostics, report)
     _add_background(hits, scene, light_programs, origin, services, sample_color, diagnostics)
@@ -158,7 +158,7 @@ def render_reference(scene: Scene, settings: ReferenceSettings = ReferenceSettin
     clock = time.perf_counter()
     filt = settings.pixel_filter
     exposure = float(scene.camera.exposure_scale)
-    coverage = 1.0 - hits.final_transmittance.astype(np.float64)
+    coverage = 1.0 - hits.final_transmittance.astype(np.float32)
     per_sample = {"beauty": np.column_stack([sample_color[ALL_LIGHTS], coverage])}
     for i, light in enumerate(scene.lights):
         # A light's own contribution: shading with it alone minus shading
@@ -171,11 +171,15 @@ def render_reference(scene: Scene, settings: ReferenceSettings = ReferenceSettin
     depth, normal, prim_id = _nearest_sample_aovs(hits, scene, tracer, first_normal)
     timings["resolve"] = time.perf_counter() - clock
 
-    non_finite = ~np.isfinite(beauty)
-    if non_finite.any():
-        diagnostics.warn("non-finite", scene.stage_path,
-                         f"{int(non_finite.any(axis=-1).sum())} pixels were NaN/Inf; set to 0")
-        beauty[non_finite] = 0.0
+    for name, image in [("beauty", beauty), *light_images.items()]:
+        # The interpreter already zeroes and reports non-finite shading; this
+        # guards the last steps so no NaN/Inf ever reaches a pixel unreported.
+        non_finite = ~np.isfinite(image)
+        if non_finite.any():
+            diagnostics.warn("non-finite", scene.stage_path,
+                             f"{int(non_finite.any(axis=-1).sum())} pixels of {name} were "
+                             "NaN/Inf; set to 0")
+            image[non_finite] = 0.0
     stats = {
         "width": width, "height": height, "samples_per_pixel": samples.spp,
         "visibility_samples": samples.count, "hits": hits.count,
@@ -286,7 +290,7 @@ def _add_background(hits: HitLists, scene: Scene, light_programs: list[LightProg
                                services)
         out = run_program(lp.background, points, bindings=render_space_light(lp, origin),
                           diagnostics=diagnostics)
-        radiance = out["Cl"].astype(np.float64) * hits.final_transmittance[through, None]
+        radiance = out["Cl"] * hits.final_transmittance[through, None]
         sample_color[ALL_LIGHTS][through] += radiance
         sample_color[i][through] += radiance
 

@@ -445,9 +445,13 @@ class _Execution:
             # Compute only the lanes not covered yet (a shadow ray traced
             # once is not traced again) and merge them in.
             new_value, new_coverage = self._compute(expr, env, missing)
-            value = _merge_lanes(value, new_value, missing, expr.type, self.n)
-            coverage = None if new_coverage is None and (coverage | missing).all() \
-                else coverage | missing
+            if new_coverage is None:  # valid on every lane after all
+                value, coverage = new_value, None
+            else:
+                value = _merge_lanes(value, new_value, missing, expr.type, self.n)
+                coverage = coverage | (missing & new_coverage)
+                if coverage.all():
+                    coverage = None
         self.memo[expr.id] = (value, coverage)
         return value, coverage
 
