@@ -149,7 +149,7 @@ def _safe_pow(a, b):
 def _smoothstep(e0, e1, x):
     width = e1 - e0
     degenerate = width == 0
-    t = np.clip((x - e0) / np.where(degenerate, 1.0, width), 0.0, 1.0)
+    t = np.minimum(np.maximum((x - e0) / np.where(degenerate, 1.0, width), 0.0), 1.0)
     smooth = t * t * (3.0 - 2.0 * t)
     return np.where(degenerate, (x >= e0).astype(np.float32), smooth).astype(np.float32)
 
@@ -205,7 +205,23 @@ def _select(c, a, b, width):
     return np.where(c, a, b)
 
 
+def _uniform_matrix(m):
+    """A single row-major 4x4 (the usual case: a light or object transform)."""
+    m = np.asarray(m)
+    return m.reshape(4, 4).astype(np.float32) if m.ndim == 1 else None
+
+
+def _rows_times(v, m3):
+    """v @ m3 for (n, 3) v and one 3x3 matrix, as three broadcast products
+    (faster than einsum on float64 copies)."""
+    v = np.asarray(v, np.float32)
+    return v[..., 0:1] * m3[0] + v[..., 1:2] * m3[1] + v[..., 2:3] * m3[2]
+
+
 def _transform_point(m, p):
+    um = _uniform_matrix(m)
+    if um is not None:
+        return (_rows_times(p, um[:3, :3]) + um[3, :3]).astype(np.float32)
     m = np.asarray(m, dtype=np.float64).reshape(*np.shape(m)[:-1], 4, 4)
     p = np.asarray(p, dtype=np.float64)
     out = np.einsum("...i,...ij->...j", p, m[..., :3, :3]) + m[..., 3, :3]
@@ -213,6 +229,9 @@ def _transform_point(m, p):
 
 
 def _transform_vector(m, v):
+    um = _uniform_matrix(m)
+    if um is not None:
+        return _rows_times(v, um[:3, :3]).astype(np.float32)
     m = np.asarray(m, dtype=np.float64).reshape(*np.shape(m)[:-1], 4, 4)
     return np.einsum("...i,...ij->...j", np.asarray(v, np.float64), m[..., :3, :3]).astype(np.float32)
 
@@ -221,6 +240,8 @@ def _transform_normal(m, n):
     """Normals transform by the inverse transpose (row-vector convention)."""
     m = np.asarray(m, dtype=np.float64).reshape(*np.shape(m)[:-1], 4, 4)[..., :3, :3]
     inv_t = np.swapaxes(np.linalg.inv(m), -1, -2)
+    if inv_t.ndim == 2:
+        return _rows_times(n, inv_t.astype(np.float32)).astype(np.float32)
     return np.einsum("...i,...ij->...j", np.asarray(n, np.float64), inv_t).astype(np.float32)
 
 
@@ -419,7 +440,7 @@ _register("min", _widest, _elementwise(np.minimum))
 _register("max", _widest, _elementwise(np.maximum))
 _register("clamp", _widest, _elementwise(lambda x, lo, hi: np.minimum(np.maximum(x, lo), hi)),
           lambda v, d, t: np.asarray(d[0]) * ((np.asarray(v[0]) >= v[1]) & (np.asarray(v[0]) <= v[2])))
-_register("saturate", _same_as(0), lambda v, t: np.clip(v[0], 0.0, 1.0))
+_register("saturate", _same_as(0), lambda v, t: np.minimum(np.maximum(v[0], 0.0), 1.0))
 _register("mix", _widest, _elementwise(lambda a, b, s: a * (1 - s) + b * s), _d_mix)
 _register("step", _widest, _elementwise(lambda e, x: (x >= e).astype(np.float32)))
 _register("smoothstep", _widest, _elementwise(_smoothstep))

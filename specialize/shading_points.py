@@ -74,6 +74,7 @@ class ShadingPoints:
         self.services = services
         self._index = index
         self._primvar_cache: dict = {}
+        self._view_globals: dict[str, np.ndarray] = {}  # gathered once per view
         self.size = self._n if index is None else int(len(index))
 
     # -------------------------------------------------------------- views
@@ -92,10 +93,14 @@ class ShadingPoints:
 
     # ------------------------------------------------------------ globals
     def global_value(self, name: str) -> np.ndarray:
-        try:
-            return self._take(self._globals[name])
-        except KeyError:
-            raise KeyError(f"shading points carry no global {name!r}") from None
+        value = self._view_globals.get(name)
+        if value is None:
+            try:
+                value = self._take(self._globals[name])
+            except KeyError:
+                raise KeyError(f"shading points carry no global {name!r}") from None
+            self._view_globals[name] = value
+        return value
 
     def global_derivative(self, name: str, axis: int) -> np.ndarray | None:
         d = self._derivatives.get((name, axis))
