@@ -36,8 +36,8 @@ import numpy as np
 from . import ir
 from .builtins import BUILTINS
 from .diagnostics import Diagnostics
-from .ir import (Assign, Break, Call, Const, Continue, Expr, For, Global, If, Illuminance,
-                 LightValue, Param, PrimvarRead, Program, SetOutput, VarRef, While)
+from .ir import (Assign, Break, CacheRead, Call, Const, Continue, Expr, For, Global, If,
+                 Illuminance, LightValue, Param, PrimvarRead, Program, SetOutput, VarRef, While)
 
 ALL_LIGHTS = "all"
 NO_LIGHTS = "none"
@@ -60,6 +60,7 @@ class ShadingContext(Protocol):
     def primvar(self, name: str, width: int) -> tuple[np.ndarray | None, np.ndarray]: ...
     def primvar_derivative(self, name: str, width: int, axis: int) -> np.ndarray | None: ...
     def light_link_mask(self, light_index: int) -> np.ndarray | None: ...
+    def channel(self, name: str) -> np.ndarray: ...
     def texture_valid(self, file: str, color_space: str) -> bool: ...
     def texture(self, file: str, st, dst_dx, dst_dy, wrap_s: str, wrap_t: str,
                 color_space: str) -> np.ndarray | None: ...
@@ -477,6 +478,8 @@ class _Execution:
             return np.where(f, values, fallback).astype(np.float32), coverage
         if isinstance(expr, LightValue):
             return self.light_values[expr.name], None
+        if isinstance(expr, CacheRead):
+            return self.ctx.channel(expr.name), None
         if isinstance(expr, VarRef):
             value = env.values.get(expr.var.id)
             if value is None:

@@ -220,6 +220,17 @@ class LightValue(Expr):
 
 
 @dataclass(eq=False)
+class CacheRead(Expr):
+    """A cached value read from the deep framebuffer (paper section 3.2):
+    the specializing compiler replaces each static value that feeds dynamic
+    code by one of these; ``name`` is the channel in the `ChannelLayout`."""
+
+    name: str
+    type: IRType
+    id: int = field(default_factory=_new_id)
+
+
+@dataclass(eq=False)
 class VarRef(Expr):
     """One use of a variable; it reads the last prior assignment."""
 
@@ -388,8 +399,10 @@ class Program:
 
     ``kind`` is "surface" (outputs ``Ci`` premultiplied radiance towards the
     eye, ``Oi`` opacity, optional AOVs), "opacity" (``Oi`` only: what
-    visibility needs to build hit lists), or "light" (outputs the
-    `LIGHT_VALUES`).  ``params`` are the parameters the program reads, by
+    visibility needs to build hit lists), "light" (outputs the
+    `LIGHT_VALUES`), "static" (the cache-computing half of a specialized
+    surface: one output per channel) or "dynamic" (the re-shading half: reads
+    `CacheRead` channels, outputs ``Ci``).  ``params`` are the parameters the program reads, by
     name; ``source`` names the USD prim it was lowered from.
     """
 

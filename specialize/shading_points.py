@@ -66,9 +66,11 @@ class ShadingPoints:
     def __init__(self, size: int, globals_: dict[str, np.ndarray], services: ShadingServices,
                  primvars: PrimvarSource | None = None,
                  derivatives: dict[tuple[str, int], np.ndarray] | None = None,
-                 index: np.ndarray | None = None):
+                 index: np.ndarray | None = None,
+                 channels: dict[str, np.ndarray] | None = None):
         self._n = int(size)
         self._globals = globals_
+        self._channels = channels or {}
         self._derivatives = derivatives or {}
         self._primvars = primvars
         self.services = services
@@ -84,7 +86,7 @@ class ShadingPoints:
         index = np.asarray(index, dtype=np.int64)
         composed = index if self._index is None else self._index[index]
         view = ShadingPoints(self._n, self._globals, self.services, self._primvars,
-                             self._derivatives, composed)
+                             self._derivatives, composed, self._channels)
         view._primvar_cache = self._primvar_cache  # share batch-wide interpolations
         return view
 
@@ -101,6 +103,14 @@ class ShadingPoints:
                 raise KeyError(f"shading points carry no global {name!r}") from None
             self._view_globals[name] = value
         return value
+
+    def channel(self, name: str) -> np.ndarray:
+        """A deep-framebuffer channel of these points (a dynamic program's
+        `CacheRead`), one row per point."""
+        try:
+            return self._take(self._channels[name])
+        except KeyError:
+            raise KeyError(f"shading points carry no channel {name!r}") from None
 
     def global_derivative(self, name: str, axis: int) -> np.ndarray | None:
         d = self._derivatives.get((name, axis))
