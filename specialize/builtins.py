@@ -477,6 +477,11 @@ for _target in (COLOR, VECTOR, POINT, NORMAL, FLOAT3):
                             if t[0].width == 1 else np.asarray(v[0], np.float32)),
               lambda v, d, t: (np.repeat(np.asarray(d[0])[..., None], 3, -1)
                                if t[0].width == 1 else np.asarray(d[0])))
+_register("finite_or_zero", _same_as(0),
+          lambda v, t: np.where(np.isfinite(v[0]), v[0], 0.0).astype(np.float32),
+          lambda v, d, t: np.where(np.isfinite(v[0]), d[0], 0.0),
+          doc="x where finite, else 0: cached values of a flattened branch never "
+              "poison the cache (paper section 3.2.1)")
 _register("to_float", _fixed(FLOAT), lambda v, t: np.asarray(v[0]).astype(np.float32), _d_first)
 _register("to_int", _fixed(INT), lambda v, t: np.trunc(np.asarray(v[0])).astype(np.int64))
 _register("xyz", _fixed(FLOAT3), lambda v, t: np.asarray(v[0])[..., :3],

@@ -103,8 +103,10 @@ def uv_texture(inputs: dict[str, Expr], tokens: dict[str, str]) -> dict[str, Exp
     """UsdUVTexture: filtered lookup, ``value * scale + bias``, or ``fallback``
     when the file cannot be read.  Returns every output by name."""
     file = tokens["file"]
+    # The lookup itself ignores the fallback (the select below applies it), so
+    # editing a fallback never touches the cached texture lookup.
     texel = call("texture", file, inputs["st"], tokens["wrapS"], tokens["wrapT"],
-                 tokens["sourceColorSpace"], inputs["fallback"])
+                 tokens["sourceColorSpace"], ir.Const((0.0, 0.0, 0.0, 0.0), FLOAT4))
     valid = call("texture_valid", file, tokens["sourceColorSpace"])
     rgba = select(valid, texel * inputs["scale"] + inputs["bias"], inputs["fallback"])
     return {"rgba": rgba, "rgb": call("to_float3", call("xyz", rgba)),

@@ -1,0 +1,142 @@
+"""Cache compression (paper section 3.4, DESIGN.md section 3.4).
+
+Static analysis is conservative; the data is not.  After the bake has run a
+material's static program over every shading sample of the frame, each
+channel is examined:
+
+* **constant over the frame** - every sample holds the same value: the
+  channel becomes a literal in the dynamic program;
+* **identical to another channel** - the same values sample for sample: it
+  becomes an alias and shares that channel's slots.
+
+The dynamic program is then rewritten on the compressed layout and simplified
+(`ir_simplify.py`), which is where literal inputs fold away whole terms, and
+its code is regenerated from it.  `CompressionStats` reports the scalar
+counts the way the paper's Fig. 3-4 does: dynamic (what the analysis cached)
+-> varying (not constant) -> unique (not duplicated).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .channel_layout import ChannelLayout
+from .ir import (Assign, CacheRead, Call, Const, Expr, For, If, Illuminance, PrimvarRead,
+                 Program, SetOutput, While)
+from .ir_simplify import cache_reads, simplify
+from .loop_unrolling import clone_block
+from .specializer import SpecializedProgram
+
+
+@dataclass
+class CompressionStats:
+    dynamic_scalars: int
+    varying_scalars: int
+    unique_scalars: int
+    literal_channels: list[str]
+    aliased_channels: dict[str, str]
+    unread_channels: list[str]
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def compress(specialized: SpecializedProgram, channels: dict[str, np.ndarray]
+             ) -> tuple[SpecializedProgram, CompressionStats]:
+    """``specialized`` rewritten for the values its static program produced
+    over a whole frame (``channels``: name -> per-sample array)."""
+    layout = specialized.layout
+    literals: dict[str, object] = {}
+    aliases: dict[str, str] = {}
+    by_content: dict[tuple, str] = {}
+    for name, channel in layout.channels.items():
+        values = np.asarray(channels[name])
+        if values.size == 0:
+            continue
+        flat = values.reshape(values.shape[0], -1)
+        if np.all(flat == flat[0]):
+            first = flat[0]
+            literals[name] = first.item() if first.size == 1 else tuple(first.tolist())
+            continue
+        key = (channel.type.name, flat.dtype.str, flat.tobytes())
+        twin = by_content.get(key)
+        if twin is not None:
+            aliases[name] = twin
+        else:
+            by_content[key] = name
+    dynamic = _rewrite_channels(specialized.dynamic, layout, literals, aliases)
+    dynamic = simplify(dynamic)
+    still_read = cache_reads(dynamic)
+    # Channels no dynamic code reads any more need no storage at all, but the
+    # light-loop globals stay: the light shaders read them.
+    unread = [n for n in layout.channels
+              if n not in literals and n not in aliases and n not in still_read
+              and not n.startswith("global:")]
+    for name in unread:
+        literals[name] = _zero_like(layout.channels[name])
+    compressed_layout = layout.with_compression(literals, aliases)
+    stats = CompressionStats(
+        dynamic_scalars=sum(c.width for c in layout.channels.values()),
+        varying_scalars=sum(c.width for n, c in layout.channels.items()
+                            if n not in literals or n in unread),
+        unique_scalars=compressed_layout.float_slots + compressed_layout.int_slots,
+        literal_channels=sorted(n for n in literals if n not in unread),
+        aliased_channels=dict(aliases), unread_channels=unread)
+    return replace(specialized, dynamic=dynamic, layout=compressed_layout), stats
+
+
+def _zero_like(channel):
+    return 0.0 if channel.width == 1 else tuple(0.0 for _ in range(channel.width))
+
+
+def _rewrite_channels(program, layout: ChannelLayout, literals: dict, aliases: dict):
+    """Literal channels become constants, aliases read their twin."""
+    def visit(expr: Expr, memo: dict) -> Expr:
+        return _map_reads(expr, memo, layout, literals, aliases)
+
+    body = _map_block(program.body, visit)
+    return Program(program.name, program.kind, body, dict(program.outputs),
+                   dict(program.params), program.source, program.notes)
+
+
+def _map_reads(expr: Expr, memo: dict, layout, literals, aliases) -> Expr:
+    if expr.id in memo:
+        return memo[expr.id]
+    out = expr
+    if isinstance(expr, CacheRead):
+        if expr.name in literals:
+            out = Const(literals[expr.name], expr.type)
+        elif expr.name in aliases:
+            out = CacheRead(aliases[expr.name], expr.type)
+    elif isinstance(expr, Call):
+        args = tuple(_map_reads(a, memo, layout, literals, aliases) for a in expr.args)
+        if any(a is not b for a, b in zip(args, expr.args)):
+            out = Call(expr.op, args, expr.type)
+    elif isinstance(expr, PrimvarRead):
+        raise TypeError("dynamic programs read no primvars")
+    memo[expr.id] = out
+    return out
+
+
+def _map_block(block, visit) -> tuple:
+    out = []
+    for stmt in block:
+        memo: dict = {}
+        if isinstance(stmt, Assign):
+            out.append(Assign(stmt.var, visit(stmt.value, memo)))
+        elif isinstance(stmt, SetOutput):
+            out.append(SetOutput(stmt.name, visit(stmt.value, memo)))
+        elif isinstance(stmt, If):
+            out.append(If(visit(stmt.cond, memo), _map_block(stmt.then, visit),
+                          _map_block(stmt.orelse, visit)))
+        elif isinstance(stmt, For):
+            out.append(For(stmt.var, stmt.start, stmt.stop, _map_block(stmt.body, visit)))
+        elif isinstance(stmt, While):
+            out.append(While(visit(stmt.cond, memo), _map_block(stmt.body, visit),
+                             stmt.max_iterations))
+        elif isinstance(stmt, Illuminance):
+            out.append(Illuminance(_map_block(stmt.body, visit)))
+        else:
+            out.extend(clone_block((stmt,)))
+    return tuple(out)

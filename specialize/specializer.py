@@ -1,0 +1,481 @@
+"""The specializing compiler: split a surface program into static and dynamic
+halves (paper chapter 3; DESIGN.md section 3.3).
+
+Given a material's full IR program and the set of *dynamic* inputs - every
+light value (``L``, ``Cl``, ...: the light loop) plus the material parameters
+the user marks editable by glob over their USD attribute paths - the compiler
+
+1. builds the dependence graph (`dependence_graph.py`) with a ``<dynamic>``
+   node wired to the dynamic inputs and an ``<output>`` node on ``Ci``;
+2. marks every node reachable from ``<dynamic>`` dynamic, every node that does
+   not reach ``<output>`` dead; cache-required operations (texture lookups,
+   surface derivatives - nothing the GPU can recompute from the cache) are
+   forced static, with a warning naming the material and input when they
+   depended on a dynamic value (section 3.1.3);
+3. unrolls loops whose iterations cache values (`loop_unrolling.py`);
+4. takes as *cached values* the static nodes with a dynamic user, lays them out
+   as channels (`channel_layout.py`) and emits
+   * the **static program**: the static statements, with dynamic conditionals
+     flattened (each branch runs on the state before the conditional - its
+     assignments go to renamed variables, the paper's save/restore - and its
+     channels are made finite, so a branch guarding a division by zero never
+     poisons the cache), light-loop bodies run once (their static values are
+     loop invariant), and one output per channel;
+   * the **dynamic program**: the dynamic statements with every cached value
+     replaced by a `CacheRead` of its channel; it outputs ``Ci`` and, run with
+     one light or none, gives that light's contribution or the
+     light-independent term.
+
+A program with a light loop always caches the surface globals the lights
+read (``global:P``, ``global:N``, ...), so the dynamic program can run the
+light shaders.
+"""
+from __future__ import annotations
+
+import fnmatch
+import re
+from dataclasses import dataclass, field
+from typing import Iterable
+
+from . import ir
+from .builtins import BUILTINS
+from .channel_layout import ChannelLayout
+from .dependence_graph import DYNAMIC, OUTPUT, DependenceGraph
+from .diagnostics import Diagnostics
+from .ir import (Assign, Break, CacheRead, Call, Const, Continue, Expr, For, Global, If,
+                 Illuminance, LightValue, Param, PrimvarRead, Program, SetOutput, VarRef,
+                 Variable, While)
+from .loop_unrolling import clone_expr, unroll_loops
+
+# Surface-side built-ins the GPU cannot recompute from the cache.
+CACHE_REQUIRED = frozenset({"texture", "texture_valid", "surface_tangent"})
+LIGHT_LOOP_GLOBALS = ("P", "N", "Ng", "I", "time", "seed", "prim_id")
+DYNAMIC_OUTPUTS = ("Ci",)
+
+
+@dataclass
+class SpecializationStats:
+    """Counts in the spirit of the paper's Figs. 3-3 to 3-5: IR operations
+    (calls) total / static / dynamic / dead, and the cache size."""
+
+    ops_total: int
+    ops_static: int
+    ops_dynamic: int
+    ops_dead: int
+    cached_channels: int
+    cached_scalars: int
+    editable_parameters: int
+    forced_static: int
+    unrolled_loops: int
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass
+class SpecializedProgram:
+    """What the compiler returns for one material (DESIGN.md section 3.3)."""
+
+    name: str
+    source: str
+    static: Program
+    dynamic: Program
+    layout: ChannelLayout
+    parameters: dict[str, tuple[str, ir.IRType]]  # USD attribute path -> (uniform, type)
+    stats: SpecializationStats
+    channel_labels: dict[str, str] = field(default_factory=dict)
+
+
+def matching_parameters(program: Program, globs: Iterable[str]) -> set[str]:
+    """Names of the program's parameters whose USD attribute path matches one
+    of the glob patterns."""
+    globs = list(globs)
+    return {p.name for p in program.params.values()
+            if p.path and any(fnmatch.fnmatchcase(p.path, g) for g in globs)}
+
+
+def specialize(program: Program, editable: Iterable[str] = (), *,
+               diagnostics: Diagnostics | None = None) -> SpecializedProgram:
+    """Split ``program`` for the dynamic inputs: all lights plus the
+    parameters whose paths match the ``editable`` globs."""
+    diagnostics = diagnostics if diagnostics is not None else Diagnostics()
+    dynamic_params = matching_parameters(program, editable)
+    unrolled = 0
+    while True:
+        analysis = _Analysis(program, dynamic_params, diagnostics)
+        loops = analysis.loops_with_cached_values()
+        if not loops:
+            break
+        unrolled += len(loops)
+        program = unroll_loops(program, loops)
+    analysis.warn_forced(diagnostics)
+    return _Splitter(program, analysis, dynamic_params, unrolled).split()
+
+
+class _Analysis:
+    """Static/dynamic, live/dead and cached classification of one program."""
+
+    def __init__(self, program: Program, dynamic_params: set[str], diagnostics: Diagnostics):
+        self.program = program
+        self.graph = DependenceGraph(program, outputs=DYNAMIC_OUTPUTS,
+                                     dynamic_params=dynamic_params)
+        g = self.graph
+        dynamic = g.reachable_from(DYNAMIC)
+        # Cache-required operations stay static even when an input is dynamic.
+        self.forced = {n for n in dynamic if _is_cache_required(g.nodes[n].ir_node)}
+        self.forced_inputs = {n: self._dynamic_inputs_of(n, dynamic) for n in self.forced}
+        self.dynamic = g.reachable_from(DYNAMIC, blocked=self.forced) - self.forced
+        self.live = g.dependencies_of(OUTPUT)
+        users = g.users()
+        self.cached: set[int] = set()
+        for node in self.live - self.dynamic:
+            if node in (DYNAMIC, OUTPUT) or isinstance(g.nodes[node].ir_node, Const):
+                continue  # literals are copied into dynamic code, never cached
+            if any(u in self.dynamic and u in self.live for u in users[node]):
+                self.cached.add(node)
+        self.has_light_loop = program.has_light_loop()
+
+    def _dynamic_inputs_of(self, node: int, dynamic: set[int]) -> list[str]:
+        g = self.graph
+        names = []
+        for d in g.dependencies_of(node):
+            n = g.nodes[d].ir_node
+            if isinstance(n, Param) and d in dynamic:
+                names.append(n.path or n.name)
+        return sorted(set(names)) or ["the lights"]
+
+    def warn_forced(self, diagnostics: Diagnostics) -> None:
+        for node, inputs in self.forced_inputs.items():
+            op = self.graph.nodes[node].ir_node.op
+            diagnostics.warn("cache-required", self.program.source or self.program.name,
+                             f"{op} depends on {', '.join(inputs)} but has no GPU "
+                             "implementation; it is computed at bake time and editing "
+                             "those inputs re-bakes")
+
+    def loops_with_cached_values(self) -> set[int]:
+        """For/While loops (not light loops) with a cached value inside."""
+        found = set()
+
+        def visit(block, enclosing: list[int]):
+            for stmt in block:
+                inner = enclosing
+                if isinstance(stmt, (For, While)):
+                    inner = enclosing + [stmt.id]
+                if self._caches_here(stmt) and enclosing:
+                    found.add(enclosing[-1])
+                for sub in stmt.blocks():
+                    visit(sub, inner)
+
+        visit(self.program.body, [])
+        return found
+
+    def _caches_here(self, stmt) -> bool:
+        """Does this statement itself (not its sub-blocks) produce a cached value?"""
+        if stmt.id in self.cached:
+            return True
+        for root in ir.statement_expressions(stmt):
+            if any(n.id in self.cached for n in ir.walk_expression(root)):
+                return True
+        return False
+
+
+def _is_cache_required(node) -> bool:
+    if isinstance(node, Call):
+        builtin = BUILTINS[node.op]
+        return node.op in CACHE_REQUIRED or builtin.cache_required
+    return False
+
+
+class _Splitter:
+    def __init__(self, program: Program, analysis: _Analysis, dynamic_params: set[str],
+                 unrolled: int):
+        self.program = program
+        self.a = analysis
+        self.g = analysis.graph
+        self.dynamic_params = dynamic_params
+        self.unrolled = unrolled
+        self.channels: dict[int, str] = {}  # cached node id -> channel name
+        self._value_channels: dict[tuple, str] = {}
+        self.channel_types: dict[str, ir.IRType] = {}
+        self.labels: dict[str, str] = {}
+        self.static_statements: list = []
+        self._static_needed = self._static_needed_nodes()
+
+    # ----------------------------------------------------------- channels
+    def _channel(self, node_id: int, t: ir.IRType, label: str) -> str:
+        name = self.channels.get(node_id)
+        node = self.g.nodes[node_id].ir_node
+        value_key = None
+        if isinstance(node, VarRef):
+            # Two uses of a variable reached by the same definitions are one value.
+            value_key = (node.var.id, self.g.defs_at_use.get(node.id, frozenset()))
+            name = name or self._value_channels.get(value_key)
+            if name is not None:
+                self.channels[node_id] = name
+        if name is None:
+            safe = re.sub(r"[^0-9A-Za-z_]", "_", label)[:40] or "value"
+            name = f"c{len(self.channel_types)}_{safe}"
+            self.channels[node_id] = name
+            self.channel_types[name] = t
+            self.labels[name] = label
+            if value_key is not None:
+                self._value_channels[value_key] = name
+        return name
+
+    def _static_needed_nodes(self) -> set[int]:
+        """Static nodes the cached values (and the light-loop globals) need."""
+        needed: set[int] = set()
+        for node in self.a.cached:
+            needed |= self.g.dependencies_of(node)
+        return needed - self.a.dynamic
+
+    # ------------------------------------------------------------- driver
+    def split(self) -> SpecializedProgram:
+        static_body = self._static_block(self.program.body, {}, flattened=False)
+        global_outputs = []
+        if self.a.has_light_loop:
+            # The light shaders read the surface point: cache its globals.
+            for name in LIGHT_LOOP_GLOBALS:
+                t = ir.SURFACE_GLOBALS[name]
+                channel = f"global:{name}"
+                self.channel_types[channel] = t
+                self.labels[channel] = name
+                global_outputs.append(SetOutput(channel, Global(name, t)))
+        static_body = tuple(global_outputs) + static_body
+        static_outputs = {name: t for name, t in self.channel_types.items()}
+        static = Program(f"{self.program.name}:static", "static", static_body, static_outputs,
+                         dict(self.program.params), self.program.source)
+        dynamic_body = self._dynamic_block(self.program.body)
+        dynamic_params = {n: p for n, p in self.program.params.items()
+                          if n in self.dynamic_params}
+        dynamic = Program(f"{self.program.name}:dynamic", "dynamic", dynamic_body,
+                          {k: self.program.outputs[k] for k in DYNAMIC_OUTPUTS
+                           if k in self.program.outputs},
+                          dynamic_params, self.program.source)
+        # Channels in first-use order, the globals first.
+        order = [c for c in self.channel_types if c.startswith("global:")] + \
+                [c for c in self.channel_types if not c.startswith("global:")]
+        layout = ChannelLayout.build([(c, self.channel_types[c]) for c in order])
+        parameters = {p.path or p.name: (p.name, p.type) for p in dynamic_params.values()}
+        return SpecializedProgram(self.program.name, self.program.source, static, dynamic,
+                                  layout, parameters, self._stats(layout), dict(self.labels))
+
+    def _stats(self, layout: ChannelLayout) -> SpecializationStats:
+        calls = [n for n in self.g.nodes.values() if isinstance(n.ir_node, Call)]
+        live = [n for n in calls if n.id in self.a.live]
+        dyn = [n for n in live if n.id in self.a.dynamic]
+        return SpecializationStats(
+            ops_total=len(calls), ops_static=len(live) - len(dyn), ops_dynamic=len(dyn),
+            ops_dead=len(calls) - len(live), cached_channels=len(layout.channels),
+            cached_scalars=layout.float_slots + layout.int_slots,
+            editable_parameters=len(self.dynamic_params), forced_static=len(self.a.forced),
+            unrolled_loops=self.unrolled)
+
+    # ------------------------------------------------------ static program
+    def _static_block(self, block, rename: dict[int, Variable], flattened: bool) -> tuple:
+        out: list = []
+        for stmt in block:
+            out.extend(self._static_stmt(stmt, rename, flattened))
+        return tuple(out)
+
+    def _cache_outputs(self, roots, rename, flattened) -> list:
+        """SetOutputs for cached nodes inside these expressions, evaluated
+        just before the statement that contains them."""
+        out = []
+        memo: dict[int, Expr] = {}
+        for root in roots:
+            for node in ir.walk_expression(root):
+                if node.id in self.a.cached and node.id not in self.channels:
+                    name = self._channel(node.id, node.type, _label(node))
+                    value = clone_expr(node, rename, memo)
+                    if flattened and value.type.kind == "float":
+                        value = ir.call("finite_or_zero", value)
+                    out.append(SetOutput(name, value))
+        return out
+
+    def _static_stmt(self, stmt, rename: dict[int, Variable], flattened: bool) -> list:
+        a = self.a
+        out: list = []
+        out.extend(self._cache_outputs(ir.statement_expressions(stmt), rename, flattened))
+        if isinstance(stmt, (Assign, SetOutput)):
+            needed = stmt.id in self._static_needed or stmt.id in a.cached
+            if isinstance(stmt, Assign) and needed and stmt.id not in a.dynamic:
+                target = rename.get(stmt.var.id, stmt.var)
+                value = clone_expr(stmt.value, rename, {})
+                out.append(Assign(target, value))
+                if stmt.id in a.cached:
+                    out.append(self._var_channel(stmt.id, target, flattened))
+            elif isinstance(stmt, SetOutput) and stmt.id in a.cached:
+                name = self._channel(stmt.id, stmt.value.type, f"out_{stmt.name}")
+                out.append(SetOutput(name, clone_expr(stmt.value, rename, {})))
+        elif isinstance(stmt, If):
+            if stmt.cond.id in a.dynamic:
+                # Flatten: each branch runs on the state before the If.
+                for branch in (stmt.then, stmt.orelse):
+                    local = dict(rename)
+                    for key in _assigned_vars(branch):
+                        local[key.id] = Variable(f"{key.name}_flat", key.type)
+                    out.extend(self._static_block(branch, local, True))
+            else:
+                cond = clone_expr(stmt.cond, rename, {})
+                then = self._static_block(stmt.then, rename, flattened)
+                orelse = self._static_block(stmt.orelse, rename, flattened)
+                if then or orelse:
+                    out.append(If(cond, then, orelse))
+        elif isinstance(stmt, Illuminance):
+            # Static values in a light loop are loop invariant: compute once,
+            # on renamed variables (after the loop they are dynamic anyway).
+            local = dict(rename)
+            for key in _assigned_vars(stmt.body):
+                local[key.id] = Variable(f"{key.name}_lit", key.type)
+            out.extend(self._static_block(stmt.body, local, True))
+        elif isinstance(stmt, (For, While)):
+            body = self._static_block(stmt.body, rename, flattened)
+            if body:
+                if isinstance(stmt, For):
+                    out.append(For(stmt.var, stmt.start, stmt.stop, body))
+                elif stmt.cond.id not in a.dynamic:
+                    out.append(While(clone_expr(stmt.cond, rename, {}), body,
+                                     stmt.max_iterations))
+                else:
+                    # A dynamic trip count with no cached values inside: its
+                    # static statements only matter after the loop, where the
+                    # variables they define are dynamic.
+                    pass
+        elif isinstance(stmt, (Break, Continue)):
+            if not flattened:  # loop control of a loop the static program keeps
+                out.append(type(stmt)())
+        # Static joins after this statement whose value dynamic code reads.
+        out.extend(self._join_channels_after(stmt, rename, flattened))
+        return out
+
+    def _var_channel(self, def_id: int, var: Variable, flattened: bool) -> SetOutput:
+        name = self._channel(def_id, var.type, var.name)
+        value: Expr = VarRef(var)
+        if flattened and var.type.kind == "float":
+            value = ir.call("finite_or_zero", value)
+        return SetOutput(name, value)
+
+    def _join_channels_after(self, stmt, rename, flattened) -> list:
+        out = []
+        for join in self._joins_after(stmt):
+            if join in self.a.cached:
+                key = self.g.var_of_def[join]
+                if isinstance(key, tuple):
+                    continue
+                out.append(self._var_channel(join, rename.get(key.id, key), flattened))
+        return out
+
+    def _joins_after(self, stmt) -> list[int]:
+        """Join nodes that define variables right after ``stmt``."""
+        return self.g.joins_after.get(stmt.id, [])
+
+    # ----------------------------------------------------- dynamic program
+    def _dynamic_block(self, block) -> tuple:
+        out: list = []
+        for stmt in block:
+            out.extend(self._dynamic_stmt(stmt))
+        return tuple(out)
+
+    def _keeps(self, stmt) -> bool:
+        """Does the dynamic program need this statement (or its sub-blocks)?"""
+        a = self.a
+        for s in ir.walk_statements((stmt,)):
+            if s.id in a.dynamic and s.id in a.live:
+                return True
+            if isinstance(s, (Assign, SetOutput)) and s.id in a.cached:
+                return True
+        return any(j in a.dynamic for j in self._joins_after(stmt))
+
+    def _dynamic_stmt(self, stmt) -> list:
+        a = self.a
+        out: list = []
+        if isinstance(stmt, Assign):
+            if stmt.id in a.dynamic and stmt.id in a.live:
+                out.append(Assign(stmt.var, self._rewrite(stmt.value)))
+            elif stmt.id in a.cached:
+                out.append(Assign(stmt.var, CacheRead(self.channels[stmt.id], stmt.var.type)))
+        elif isinstance(stmt, SetOutput):
+            if stmt.name in DYNAMIC_OUTPUTS:
+                if stmt.id in a.dynamic:
+                    out.append(SetOutput(stmt.name, self._rewrite(stmt.value)))
+                elif stmt.id in a.cached:
+                    out.append(SetOutput(stmt.name, CacheRead(self.channels[stmt.id],
+                                                              stmt.value.type)))
+        elif isinstance(stmt, If):
+            if self._keeps(stmt) or _raises_loop_control(stmt):
+                then, orelse = self._dynamic_block(stmt.then), self._dynamic_block(stmt.orelse)
+                if then or orelse:
+                    out.append(If(self._rewrite(stmt.cond), then, orelse))
+        elif isinstance(stmt, For):
+            if self._keeps(stmt):
+                out.append(For(stmt.var, stmt.start, stmt.stop, self._dynamic_block(stmt.body)))
+        elif isinstance(stmt, While):
+            if self._keeps(stmt):
+                out.append(While(self._rewrite(stmt.cond), self._dynamic_block(stmt.body),
+                                 stmt.max_iterations))
+        elif isinstance(stmt, Illuminance):
+            out.append(Illuminance(self._dynamic_block(stmt.body)))
+        elif isinstance(stmt, (Break, Continue)):
+            out.append(type(stmt)())
+        for join in self._joins_after(stmt):
+            if join in a.cached:
+                key = self.g.var_of_def[join]
+                if not isinstance(key, tuple):
+                    out.append(Assign(key, CacheRead(self.channels[join], key.type)))
+        return out
+
+    def _rewrite(self, expr: Expr, memo: dict[int, Expr] | None = None) -> Expr:
+        """A dynamic expression with its cached operands read from channels."""
+        memo = {} if memo is None else memo
+        if expr.id in memo:
+            return memo[expr.id]
+        a = self.a
+        if expr.id in self.channels:
+            out: Expr = CacheRead(self.channels[expr.id], expr.type)
+        elif expr.id in a.cached:
+            raise AssertionError(f"cached node {expr!r} has no channel")
+        elif isinstance(expr, VarRef):
+            out = VarRef(expr.var)
+        elif isinstance(expr, LightValue):
+            out = LightValue(expr.name, expr.type)
+        elif isinstance(expr, Param):
+            out = expr
+        elif isinstance(expr, Const):
+            out = expr
+        elif isinstance(expr, Call):
+            out = Call(expr.op, tuple(self._rewrite(c, memo) for c in expr.args), expr.type)
+        elif isinstance(expr, (Global, PrimvarRead)) and expr.id not in a.dynamic:
+            raise AssertionError(f"static {type(expr).__name__} reached dynamic code uncached")
+        else:
+            raise TypeError(f"cannot place {expr!r} in a dynamic program")
+        memo[expr.id] = out
+        return out
+
+
+def _raises_loop_control(stmt) -> bool:
+    return any(isinstance(s, (Break, Continue)) for s in ir.walk_statements((stmt,)))
+
+
+def _assigned_vars(block) -> list[Variable]:
+    seen, out = set(), []
+    for stmt in ir.walk_statements(block):
+        var = stmt.var if isinstance(stmt, (Assign, For)) else None
+        if var is not None and var.id not in seen:
+            seen.add(var.id)
+            out.append(var)
+    return out
+
+
+def _label(node: Expr) -> str:
+    if isinstance(node, VarRef):
+        return node.var.name
+    if isinstance(node, Param):
+        return node.name
+    if isinstance(node, Global):
+        return node.name
+    if isinstance(node, PrimvarRead):
+        return f"primvar_{node.name}"
+    if isinstance(node, Call):
+        return node.op
+    return type(node).__name__
