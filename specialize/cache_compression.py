@@ -68,12 +68,14 @@ def compress(specialized: SpecializedProgram, channels: dict[str, np.ndarray]
     dynamic = _rewrite_channels(specialized.dynamic, layout, literals, aliases)
     dynamic = simplify(dynamic)
     still_read = cache_reads(dynamic)
-    # Channels no dynamic code reads any more need no storage at all, but the
-    # light-loop globals stay: the light shaders read them.
+    # Channels no dynamic code reads any more (simplification removed their
+    # last use) need no storage; aliases of those go too.  The light-loop
+    # globals stay: the light shaders read them.
     unread = [n for n in layout.channels
-              if n not in literals and n not in aliases and n not in still_read
-              and not n.startswith("global:")]
+              if n not in literals and not n.startswith("global:")
+              and (aliases.get(n, n) not in still_read)]
     for name in unread:
+        aliases.pop(name, None)
         literals[name] = _zero_like(layout.channels[name])
     compressed_layout = layout.with_compression(literals, aliases)
     stats = CompressionStats(

@@ -146,7 +146,8 @@ class _Analysis:
 
     def warn_forced(self, diagnostics: Diagnostics) -> None:
         for node, inputs in self.forced_inputs.items():
-            op = self.graph.nodes[node].ir_node.op
+            ir_node = self.graph.nodes[node].ir_node
+            op = ir_node.op if isinstance(ir_node, Call) else f"primvar {ir_node.name!r}"
             diagnostics.warn("cache-required", self.program.source or self.program.name,
                              f"{op} depends on {', '.join(inputs)} but has no GPU "
                              "implementation; it is computed at bake time and editing "
@@ -180,10 +181,12 @@ class _Analysis:
 
 
 def _is_cache_required(node) -> bool:
+    """Operations the dynamic program cannot redo from the cache: geometry
+    lookups (primvars, surface derivatives), textures, and built-ins marked so."""
     if isinstance(node, Call):
         builtin = BUILTINS[node.op]
         return node.op in CACHE_REQUIRED or builtin.cache_required
-    return False
+    return isinstance(node, PrimvarRead)
 
 
 class _Splitter:
@@ -246,8 +249,13 @@ class _Splitter:
         static = Program(f"{self.program.name}:static", "static", static_body, static_outputs,
                          dict(self.program.params), self.program.source)
         dynamic_body = self._dynamic_block(self.program.body)
+        # Editable parameters the dynamic code reads (one feeding only dead
+        # code is no uniform at all).
+        read = {n.name for s in ir.walk_statements(dynamic_body)
+                for root in ir.statement_expressions(s) for n in ir.walk_expression(root)
+                if isinstance(n, Param)}
         dynamic_params = {n: p for n, p in self.program.params.items()
-                          if n in self.dynamic_params}
+                          if n in self.dynamic_params and n in read}
         dynamic = Program(f"{self.program.name}:dynamic", "dynamic", dynamic_body,
                           {k: self.program.outputs[k] for k in DYNAMIC_OUTPUTS
                            if k in self.program.outputs},

@@ -66,9 +66,11 @@ def lower_material(material: Any, diagnostics: Diagnostics | None = None) -> Mat
     surface_conn = getattr(material, "surface", None)
     node = material.nodes.get(surface_conn.node) if surface_conn is not None else None
     if node is None or node.shader_id != "UsdPreviewSurface":
-        what = "no surface output" if node is None else f"surface shader {node.shader_id!r}"
-        diagnostics.warn("unsupported-material", material.path,
-                         f"{what} is not supported; using the displayColor fallback")
+        where = material.path if node is None else node.path
+        what = "no surface output" if node is None else f"surface shader id {node.shader_id!r}"
+        diagnostics.warn("unsupported-material", where,
+                         f"{what} is not supported; material {material.path} renders with the "
+                         "default grey displayColor fallback")
         return fallback_material_programs()
     programs = {}
     unsupported: set[str] = set()

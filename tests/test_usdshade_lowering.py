@@ -332,15 +332,16 @@ def test_connection_of_incompatible_width_warns_and_uses_the_default():
 # the displayColor fallback
 
 
-@pytest.mark.parametrize("mat", [
-    material(surface(shader_id="ND_standard_surface_surfaceshader")),
-    material(surface(), surface=None),
+@pytest.mark.parametrize("mat, at_fault", [
+    (material(surface(shader_id="ND_standard_surface_surfaceshader")), SURF),
+    (material(surface(), surface=None), MAT),
 ], ids=["other-surface-shader", "no-surface"])
-def test_material_without_preview_surface_falls_back_to_display_color(mat):
+def test_material_without_preview_surface_falls_back_to_display_color(mat, at_fault):
     diag = Diagnostics()
     programs = lower_material(mat, diag)
     assert programs.path == FALLBACK_MATERIAL_PATH
-    assert [w.where for w in diag.by_category("unsupported-material")] == [MAT]
+    # The warning names the prim at fault: the unknown shader, else the material.
+    assert [w.where for w in diag.by_category("unsupported-material")] == [at_fault]
     # Lambert with L = N and Cl = pi returns the diffuse colour itself.
     pv = Primvars(displayColor=[[0.9, 0.5, 0.1]], displayOpacity=[0.4])
     out = run_program(programs.surface, points(1, pv), lights=[delta_light_along_n([math.pi] * 3)])

@@ -1,0 +1,362 @@
+"""GLSL source of the shading IR's built-ins (the GPU half of builtins.py).
+
+Every function here reproduces the numpy implementation in `builtins.py` (or,
+for the renderer built-ins, `ies_profile.py`, `environment_map.py` and
+`textures.py`) in float32, so the dynamic program on the GPU agrees with the
+interpreter that proves it (DESIGN.md section 5, step 2).  Where GLSL's own
+built-in differs from numpy's definition it is not used:
+
+* ``pow`` of a negative base or of 0, ``smoothstep`` with equal edges, ``mod``
+  by 0 and ``normalize`` of 0 are undefined in GLSL but total in the IR;
+* Mesa's ``asin``/``acos`` are low-order approximations (errors ~4e-4 rad on
+  llvmpipe) and ``atan`` ~3e-6, so Cephes' float32 polynomials (~1 ulp) are
+  used instead;
+* ``dot`` is spelled out as the left-to-right sum numpy computes (llvmpipe's
+  built-in reorders it), which keeps products and sums bit-identical;
+* hashing and stratified sampling are integer code and bit-exact.
+
+Snippets are emitted on demand: `library_source` returns the snippets a shader
+uses, with their dependencies, in dependency order.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Iterable
+
+import numpy as np
+
+from . import blackbody
+
+__all__ = ["glsl_float", "glsl_int", "library_source", "SNIPPETS", "RADIANS", "DEGREES"]
+
+# numpy's float32 np.radians / np.degrees multiply by these float32 constants.
+RADIANS = float(np.radians(np.float32(1.0)))
+DEGREES = float(np.degrees(np.float32(1.0)))
+
+
+def glsl_float(x: float) -> str:
+    """A GLSL literal for the float32 value nearest ``x``: the shortest
+    decimal of the exact double, so the literal parses back to the same bits."""
+    v = float(np.float32(x))
+    if math.isnan(v):
+        return "uintBitsToFloat(0x7fc00000u)"
+    if math.isinf(v):
+        return "uintBitsToFloat(0x7f800000u)" if v > 0 else "uintBitsToFloat(0xff800000u)"
+    text = repr(v)
+    if "e" not in text and "." not in text:
+        text += ".0"
+    return f"({text})" if text.startswith("-") else text
+
+
+def glsl_int(x: int) -> str:
+    v = int(x)
+    if not -(2 ** 31) <= v < 2 ** 31:
+        raise OverflowError(f"integer {v} does not fit a GLSL int")
+    return f"({v})" if v < 0 else str(v)
+
+
+@dataclass(frozen=True)
+class Snippet:
+    """One library function (or constant block) and the snippets it calls."""
+
+    source: str
+    requires: tuple[str, ...] = ()
+
+
+def _vectorized(name: str, nargs: int, scalar: str = "float") -> str:
+    """vec2/vec3/vec4 overloads applying the scalar ``name`` per component
+    (the IR's elementwise semantics)."""
+    out = []
+    for n, comps in ((2, "xy"), (3, "xyz"), (4, "xyzw")):
+        t = f"vec{n}"
+        params = ", ".join(f"{t} a{i}" for i in range(nargs))
+        parts = ", ".join(f"{name}(" + ", ".join(f"a{i}.{c}" for i in range(nargs)) + ")"
+                          for c in comps[:n])
+        out.append(f"{t} {name}({params}) {{ return {t}({parts}); }}")
+    return "\n".join(out)
+
+
+_CONSTANTS = f"""const float LS_PI = {glsl_float(math.pi)};
+const float LS_TWO_PI = {glsl_float(2.0 * math.pi)};
+const float LS_PIO2 = {glsl_float(math.pi / 2.0)};
+const float LS_PIO4 = {glsl_float(math.pi / 4.0)};
+const float LS_INF = uintBitsToFloat(0x7f800000u);
+const float LS_RADIANS = {glsl_float(RADIANS)};
+const float LS_DEGREES = {glsl_float(DEGREES)};"""
+
+_POW = """// builtins._safe_pow: a negative base keeps its sign for odd integral
+// exponents, is real for even ones and 0 otherwise; 0^b is 1, 0 or inf.
+float ls_pow(float a, float b) {
+    if (a == 0.0) return b == 0.0 ? 1.0 : (b > 0.0 ? 0.0 : LS_INF);
+    float m = pow(abs(a), b);
+    if (a > 0.0) return m;
+    if (floor(b) != b) return 0.0;
+    float ab = abs(b);
+    return (ab - 2.0 * floor(ab * 0.5)) == 1.0 ? -m : m;
+}
+""" + _vectorized("ls_pow", 2)
+
+_MOD = """// builtins "mod": a - b floor(a / b), and a where b is 0.
+float ls_mod(float a, float b) { return a - b * floor(a / (b == 0.0 ? 1.0 : b)); }
+""" + _vectorized("ls_mod", 2) + """
+int ls_mod(int a, int b) { return a - b * int(floor(float(a) / float(b == 0 ? 1 : b))); }"""
+
+_SMOOTHSTEP = """// builtins._smoothstep: equal edges give a step at the edge.
+float ls_smoothstep(float e0, float e1, float x) {
+    float w = e1 - e0;
+    if (w == 0.0) return x >= e0 ? 1.0 : 0.0;
+    float t = min(max((x - e0) / w, 0.0), 1.0);
+    return t * t * (3.0 - 2.0 * t);
+}
+""" + _vectorized("ls_smoothstep", 3)
+
+_DOT = """// Left-to-right sums, as builtins._dot computes them.
+float ls_dot(vec2 a, vec2 b) { return a.x * b.x + a.y * b.y; }
+float ls_dot(vec3 a, vec3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+float ls_dot(vec4 a, vec4 b) { return a.x * b.x + a.y * b.y + a.z * b.z + a.w * b.w; }"""
+
+_NORMALIZE = """// builtins._normalize: v / |v|, and 0 for the zero vector.
+vec2 ls_normalize(vec2 v) { float n = sqrt(ls_dot(v, v)); return n > 0.0 ? v / n : vec2(0.0); }
+vec3 ls_normalize(vec3 v) { float n = sqrt(ls_dot(v, v)); return n > 0.0 ? v / n : vec3(0.0); }
+vec4 ls_normalize(vec4 v) { float n = sqrt(ls_dot(v, v)); return n > 0.0 ? v / n : vec4(0.0); }"""
+
+_ASIN = """// Cephes asinf (~1 ulp); the argument is already clamped to [-1, 1].
+float ls_asin(float x) {
+    float a = abs(x);
+    bool big = a > 0.5;
+    float z = big ? 0.5 * (1.0 - a) : a * a;
+    float r = big ? sqrt(z) : a;
+    float p = ((((4.2163199048e-2 * z + 2.4181311049e-2) * z + 4.5470025998e-2) * z
+                + 7.4953002686e-2) * z + 1.6666752422e-1) * z * r + r;
+    if (big) p = LS_PIO2 - (p + p);
+    return x < 0.0 ? -p : p;
+}
+""" + _vectorized("ls_asin", 1)
+
+_ACOS = """// Cephes acosf in terms of ls_asin; the argument is clamped to [-1, 1].
+float ls_acos(float x) {
+    if (x < -0.5) return LS_PI - 2.0 * ls_asin(sqrt(0.5 * (1.0 + x)));
+    if (x > 0.5) return 2.0 * ls_asin(sqrt(0.5 * (1.0 - x)));
+    return LS_PIO2 - ls_asin(x);
+}
+""" + _vectorized("ls_acos", 1)
+
+_ATAN2 = """// Cephes atanf (~1 ulp) and numpy's arctan2 quadrants (signed zeros aside).
+float ls_atan(float x) {
+    float a = abs(x);
+    float y0 = 0.0;
+    float t = a;
+    if (a > 2.414213562373095) { y0 = LS_PIO2; t = -1.0 / a; }
+    else if (a > 0.4142135623730950) { y0 = LS_PIO4; t = (a - 1.0) / (a + 1.0); }
+    float z = t * t;
+    float y = y0 + ((((8.05374449538e-2 * z - 1.38776856032e-1) * z + 1.99777106478e-1) * z
+                     - 3.33329491539e-1) * z * t + t);
+    return x < 0.0 ? -y : y;
+}
+float ls_atan2(float y, float x) {
+    if (x == 0.0) return y > 0.0 ? LS_PIO2 : (y < 0.0 ? -LS_PIO2 : 0.0);
+    float r = ls_atan(y / x);
+    if (x < 0.0) r += y < 0.0 ? -LS_PI : LS_PI;
+    return r;
+}"""
+
+_HASH = """// builtins._pcg_hash / _hash: PCG's output permutation on uint (bit-exact).
+uint ls_pcg(uint x) {
+    uint state = x * 747796405u + 2891336453u;
+    uint word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
+    return (word >> 22u) ^ word;
+}
+int ls_hash(int seed, int salt) {
+    return int(ls_pcg(uint(seed) ^ (ls_pcg(uint(salt)) * 0x9E3779B9u)));
+}"""
+
+_SAMPLE_2D = """// builtins._sample_2d: Hammersley point k of count, rotated per point
+// (Cranley-Patterson).  Every step is exact in float32, so this is bit-exact.
+vec2 ls_sample_2d(int seed, int k, int count, int salt) {
+    uint h1 = uint(ls_hash(seed, salt));
+    uint h2 = ls_pcg(h1);
+    vec2 rot = vec2(float(h1 >> 8u), float(h2 >> 8u)) / 16777216.0;
+    vec2 base = vec2((float(k) + 0.5) / float(max(count, 1)),
+                     float(bitfieldReverse(uint(k))) * 2.3283064365386963e-10);
+    vec2 u = base + rot;
+    return u - floor(u);
+}"""
+
+
+def _blackbody_snippet() -> str:
+    rgb = np.asarray(blackbody._RGB, np.float64)
+    slope = np.asarray(blackbody._SLOPE, np.float64)
+    n = len(rgb)
+
+    def table(name: str, rows: np.ndarray) -> str:
+        entries = ",\n    ".join("vec3(" + ", ".join(glsl_float(v) for v in row) + ")"
+                                 for row in rows)
+        return f"const vec3 {name}[{n}] = vec3[{n}](\n    {entries});"
+
+    return f"""// blackbody.blackbody_rgb: cubic Hermite through pxr's table every
+// {blackbody._STEP:g} K (slopes per table step), clamped to {blackbody.T_MIN:g}..{blackbody.T_MAX:g} K.
+{table("LS_BB_RGB", rgb)}
+{table("LS_BB_SLOPE", slope)}
+vec3 ls_blackbody(float kelvin) {{
+    float x = (clamp(kelvin, {glsl_float(blackbody.T_MIN)}, {glsl_float(blackbody.T_MAX)})
+               - {glsl_float(blackbody.T_MIN)}) / {glsl_float(blackbody._STEP)};
+    int i = clamp(int(floor(x)), 0, {n - 2});
+    float u = x - float(i);
+    float u2 = u * u;
+    float u3 = u2 * u;
+    vec3 rgb = (2.0 * u3 - 3.0 * u2 + 1.0) * LS_BB_RGB[i] + (u3 - 2.0 * u2 + u) * LS_BB_SLOPE[i]
+             + (-2.0 * u3 + 3.0 * u2) * LS_BB_RGB[i + 1] + (u3 - u2) * LS_BB_SLOPE[i + 1];
+    return max(rgb, vec3(0.0));
+}}"""
+
+
+_FINITE = """// The interpreter reports non-finite outputs and writes 0 instead.
+vec3 ls_finite(vec3 c) {
+    return vec3(isnan(c.x) || isinf(c.x) ? 0.0 : c.x,
+                isnan(c.y) || isinf(c.y) ? 0.0 : c.y,
+                isnan(c.z) || isinf(c.z) ? 0.0 : c.z);
+}"""
+
+_SHADOW = """// SHADOW HOOK: shadow maps come in a later issue.  Until then every light
+// sample is unoccluded, which is what the interpreter computes for shading
+// points without a shadow query (ShadingServices.shadow = None).
+float ls_shadow_hook(vec3 p, vec3 target, int light_index) { return 1.0; }
+float ls_shadow_dir_hook(vec3 p, vec3 direction, int light_index) { return 1.0; }"""
+
+_LATLONG = """// environment_map.direction_to_st / st_to_direction (the lat-long frame).
+vec2 ls_dir_to_st(vec3 d) {
+    float lon = ls_atan2(d.x, d.z);
+    float len = sqrt(ls_dot(d, d));
+    float lat = ls_asin(clamp(d.y / max(len, 1e-30), -1.0, 1.0));
+    return vec2(0.5 * (1.0 - lon / LS_PI), lat / LS_PI + 0.5);
+}
+vec3 ls_st_to_dir(vec2 st) {
+    float lon = LS_PI * (1.0 - 2.0 * st.x);
+    float lat = LS_PI * (st.y - 0.5);
+    float c = cos(lat);
+    return vec3(c * sin(lon), sin(lat), c * cos(lon));
+}"""
+
+_UNIFORM_ENV = """// interpreter._uniform_environment: a dome without a readable texture has
+// unit radiance and is sampled uniformly over the sphere.
+vec4 ls_env_uniform_sample(vec2 u) {
+    float z = 1.0 - 2.0 * u.x;
+    float r = sqrt(max(0.0, 1.0 - z * z));
+    float phi = LS_TWO_PI * u.y;
+    return vec4(r * cos(phi), r * sin(phi), z, 0.07957747154594767);
+}"""
+
+SNIPPETS: dict[str, Snippet] = {
+    "constants": Snippet(_CONSTANTS),
+    "pow": Snippet(_POW, ("constants",)),
+    "mod": Snippet(_MOD),
+    "smoothstep": Snippet(_SMOOTHSTEP),
+    "dot": Snippet(_DOT),
+    "normalize": Snippet(_NORMALIZE, ("dot",)),
+    "asin": Snippet(_ASIN, ("constants",)),
+    "acos": Snippet(_ACOS, ("asin",)),
+    "atan2": Snippet(_ATAN2, ("constants",)),
+    "hash": Snippet(_HASH),
+    "sample_2d": Snippet(_SAMPLE_2D, ("hash",)),
+    "blackbody": Snippet(_blackbody_snippet()),
+    "finite": Snippet(_FINITE),
+    "shadow": Snippet(_SHADOW),
+    "latlong": Snippet(_LATLONG, ("atan2", "asin", "dot")),
+    "uniform_env": Snippet(_UNIFORM_ENV, ("constants",)),
+}
+
+
+def library_source(names: Iterable[str]) -> str:
+    """The snippets ``names`` and everything they require, dependencies first."""
+    order: list[str] = []
+    seen: set[str] = set()
+
+    def visit(name: str) -> None:
+        if name in seen:
+            return
+        seen.add(name)
+        for dep in SNIPPETS[name].requires:
+            visit(dep)
+        order.append(name)
+
+    for name in sorted(names):
+        visit(name)
+    return "\n\n".join(SNIPPETS[name].source for name in order)
+
+
+# ---------------------------------------------------------------------------
+# Generators for code that depends on one resource (a file): the tables'
+# sizes and the wrap modes are compile-time constants.
+
+
+def search_code(fetch: str, nodes: int, x: str, out: str, less_equal: str | None = None) -> str:
+    """GLSL that sets int ``out`` to the largest i in [0, nodes - 2] with
+    node[i] <= x (0 when none is): numpy's
+    ``clip(searchsorted(nodes, x, "right") - 1, 0, nodes - 2)``, by binary
+    lifting with compile-time steps.  ``fetch`` formats a node from an index
+    expression ``{i}``; ``less_equal`` (optional) formats the comparison from
+    ``{node}`` and ``{x}``."""
+    last = nodes - 2
+    lines = [f"int {out} = 0;"]
+    step = 1
+    while step * 2 - 1 < last:
+        step *= 2
+    while step >= 1:
+        node = fetch.format(i=f"{out} + {step}")
+        test = (less_equal or "{node} <= {x}").format(node=node, x=x)
+        lines.append(f"if ({out} + {step} <= {last} && {test}) {out} += {step};")
+        step //= 2
+    return "\n    ".join(lines)
+
+
+def wrap_index_code(mode: str, i: str, n: str) -> tuple[str, str | None]:
+    """(index expression, validity expression or None): textures._wrap_index."""
+    if mode == "repeat":
+        return f"({i} < 0 ? {i} + {n} : ({i} >= {n} ? {i} - {n} : {i}))", None
+    if mode == "mirror":
+        m = f"(({i}) - 2 * {n} * int(floor(float({i}) / float(2 * {n}))))"
+        return f"({m} >= {n} ? 2 * {n} - 1 - {m} : {m})", None
+    if mode == "clamp":
+        return f"clamp({i}, 0, {n} - 1)", None
+    if mode == "black":
+        return f"clamp({i}, 0, {n} - 1)", f"({i} >= 0 && {i} < {n})"
+    raise ValueError(f"unknown wrap mode {mode!r}")
+
+
+def reduce_coord_code(mode: str, x: str) -> str:
+    """textures._reduce_coord."""
+    if mode == "repeat":
+        return f"({x} - floor({x}))"
+    if mode == "mirror":
+        return f"({x} - 2.0 * floor(0.5 * {x}))"
+    return f"clamp({x}, -1.0, 2.0)"
+
+
+def bilinear_function(name: str, sampler: str, wrap_s: str, wrap_t: str) -> str:
+    """A level-0 bilinear RGBA lookup with textures._bilinear's texel centres,
+    wrap modes and tap order (row 0 of the texture is the top of the image)."""
+    lines = [f"vec4 {name}(vec2 st) {{",
+             f"    ivec2 size = textureSize({sampler}, 0);",
+             "    float s = " + reduce_coord_code(wrap_s, "st.x") + ";",
+             "    float t = " + reduce_coord_code(wrap_t, "st.y") + ";",
+             "    float x = s * float(size.x) - 0.5;",
+             "    float y = (1.0 - t) * float(size.y) - 0.5;",
+             "    float x0 = floor(x);",
+             "    float y0 = floor(y);",
+             "    float fx = x - x0;",
+             "    float fy = y - y0;",
+             "    int ix = int(x0);",
+             "    int iy = int(y0);",
+             "    vec4 acc = vec4(0.0);"]
+    for r, wy in ((0, "1.0 - fy"), (1, "fy")):
+        row, row_ok = wrap_index_code(wrap_t, f"(iy + {r})", "size.y")
+        for c, wx in ((0, "1.0 - fx"), (1, "fx")):
+            col, col_ok = wrap_index_code(wrap_s, f"(ix + {c})", "size.x")
+            weight = f"(({wx}) * ({wy}))"
+            valid = " && ".join(v for v in (col_ok, row_ok) if v)
+            if valid:
+                weight = f"({weight} * ({valid} ? 1.0 : 0.0))"
+            lines.append(f"    acc += texelFetch({sampler}, ivec2({col}, {row}), 0) * {weight};")
+    lines += ["    return acc;", "}"]
+    return "\n".join(lines)
