@@ -12,7 +12,8 @@ Conventions every command follows:
 
 Commands: ``info`` (what a stage syncs to), ``render`` (the reference
 final-frame render), ``demo`` (build the embedded demo shot and render it),
-``plugin-path`` (where the Plug registration lives).
+``specialize`` (split the materials, write the dynamic GLSL), ``plugin-path``
+(where the Plug registration lives).
 """
 from __future__ import annotations
 
@@ -120,6 +121,21 @@ def build_parser() -> argparse.ArgumentParser:
                       help="directory for the shot and its renders (default ./lightspeed-demo)")
     _add_render_options(demo, DEMO_SAMPLES)
     demo.add_argument("--json", action="store_true", help="print one JSON object")
+
+    spec = sub.add_parser("specialize",
+                          help="split the stage's materials into static and dynamic parts and "
+                               "write the dynamic GLSL")
+    spec.add_argument("stage", help="USD stage file")
+    spec.add_argument("--edit", action="append", default=[], metavar="GLOB",
+                      help="editable material parameters by USD attribute path glob, e.g. "
+                           "'*.inputs:roughness' (repeatable; lights are always editable)")
+    spec.add_argument("--material", action="append", default=[], metavar="PATH",
+                      help="only this material (repeatable; default: every material in use)")
+    spec.add_argument("--camera", help="camera prim (the stage must sync as a shot)")
+    spec.add_argument("--light-samples", type=_positive_int, default=4,
+                      help="samples per area/dome light compiled into the shaders (default 4)")
+    spec.add_argument("--out", help="directory for the GLSL (default: <stage name>.glsl here)")
+    spec.add_argument("--json", action="store_true", help="print one JSON object")
 
     path = sub.add_parser("plugin-path", help="print the directory to add to PXR_PLUGINPATH_NAME")
     path.add_argument("--json", action="store_true")
@@ -244,6 +260,59 @@ def cmd_demo(args, diagnostics: Diagnostics, progress: Progress) -> dict:
     return result
 
 
+def cmd_specialize(args, diagnostics: Diagnostics, progress: Progress) -> dict:
+    from lightspeed.bake.image_output import atomic_write
+    from lightspeed.bake.specialization import (file_stem, generate_shaders, light_variants,
+                                                specialize_scene)
+    from lightspeed.delegate.scene_sync import sync_stage
+
+    progress("sync", 0.0)
+    scene = sync_stage(args.stage, camera_path=args.camera, diagnostics=diagnostics)
+    progress("specialize", 0.0)
+    variants = light_variants(scene, args.light_samples, diagnostics)
+    results = specialize_scene(scene, args.edit, materials=args.material or None,
+                               diagnostics=diagnostics)
+    out_dir = args.out or f"{os.path.splitext(os.path.basename(args.stage))[0]}.glsl"
+    outputs, report = [], []
+    for i, spec in enumerate(results):
+        generate_shaders(spec, variants)
+        stats = spec.specialized.stats.as_dict()
+        glsl = {}
+        for key, shader in spec.shaders.items():
+            path = os.path.join(out_dir, file_stem(spec.material), f"{key}.frag")
+            atomic_write(path, lambda temp, text=shader.source: _write_text(temp, text))
+            outputs.append(os.path.abspath(path))
+            glsl[key] = len(shader.source.encode())
+        report.append({"material": spec.material, **stats, "glsl_bytes": glsl,
+                       "parameters": sorted(spec.specialized.parameters)})
+        progress("specialize", (i + 1) / max(len(results), 1))
+    text = _specialization_table(report, [v.key for v in variants])
+    return {"outputs": outputs, "materials": report,
+            "light_variants": [v.key for v in variants], "_text": text}
+
+
+def _write_text(path: str, text: str) -> None:
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(text)
+
+
+def _specialization_table(report: list[dict], variants: list[str]) -> str:
+    """Per material: IR ops total/static/dynamic/dead, cache, GLSL size (the
+    paper's Figs. 3-3 and 3-5)."""
+    lines = [f"light variants: {', '.join(variants) or 'none'}",
+             f"{'material':34s} {'ops total/static/dynamic/dead':>30s} {'channels (scalars)':>19s}"
+             f" {'editable':>8s} {'GLSL bytes (ambient / per light)':>34s}"]
+    for r in report:
+        ops = f"{r['ops_total']}/{r['ops_static']}/{r['ops_dynamic']}/{r['ops_dead']}"
+        cache = f"{r['cached_channels']} ({r['cached_scalars']})"
+        sizes = r["glsl_bytes"]
+        per_light = [v for k, v in sizes.items() if k != "ambient"]
+        glsl = f"{sizes.get('ambient', 0)} / {min(per_light, default=0)}-{max(per_light, default=0)}"
+        lines.append(f"{r['material'][:34]:34s} {ops:>30s} {cache:>19s} "
+                     f"{r['editable_parameters']:>8d} {glsl:>34s}")
+    return "\n".join(lines)
+
+
 def cmd_plugin_path(args, diagnostics: Diagnostics, progress: Progress) -> dict:
     from lightspeed import plug_info_directory
 
@@ -252,7 +321,7 @@ def cmd_plugin_path(args, diagnostics: Diagnostics, progress: Progress) -> dict:
 
 
 COMMANDS = {"info": cmd_info, "render": cmd_render, "demo": cmd_demo,
-            "plugin-path": cmd_plugin_path}
+            "specialize": cmd_specialize, "plugin-path": cmd_plugin_path}
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,0 +1,117 @@
+"""Specializing a whole scene: every material it renders, for its lights.
+
+The specializing compiler (`lightspeed.specialize.specializer`) works on one
+program; a shot needs it for every material the meshes bind, with the user's
+editable-parameter globs applied to all of them, and GLSL for each pair of a
+material and a kind of light the stage holds ("model only what a scene
+requires": no light function for a type the stage lacks).  Lights with the
+same program structure (type, shaping, textures, IES, point/line
+treatment, sample count) share one shader; their parameters are uniforms.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+
+from lightspeed.specialize.diagnostics import Diagnostics
+from lightspeed.specialize.light_shaders import LightProgram, lower_light
+from lightspeed.specialize.specializer import SpecializedProgram, matching_parameters, specialize
+from lightspeed.specialize.usdshade_frontend import MaterialPrograms
+
+from .reference_render import lower_scene_materials
+from .scene import Light, Scene
+
+
+@dataclass
+class LightVariant:
+    """Lights whose IR programs have the same structure, so one shader serves
+    them all (their parameters differ only in uniform values)."""
+
+    key: str
+    lights: list[LightProgram]
+
+    @property
+    def program(self) -> LightProgram:
+        return self.lights[0]
+
+
+@dataclass
+class MaterialSpecialization:
+    material: str
+    programs: MaterialPrograms
+    specialized: SpecializedProgram
+    shaders: dict[str, object] = field(default_factory=dict)  # variant key -> GlslShader
+
+
+def light_variant_key(light: Light, program: LightProgram) -> str:
+    features = [light.type]
+    if light.has_shaping:
+        features.append("shaped")
+        if light.param("shaping:ies:file"):
+            features.append("ies")
+    if light.param("texture:file"):
+        features.append("textured")
+    if light.type == "sphere" and light.param("treatAsPoint"):
+        features.append("point")
+    if light.type == "cylinder" and light.param("treatAsLine"):
+        features.append("line")
+    if light.type == "dome" and light.dome_pole_axis == "Z":
+        features.append("poleZ")
+    features.append(f"k{program.samples}")
+    return "_".join(features)
+
+
+def light_variants(scene: Scene, light_samples: int, diagnostics: Diagnostics) -> list[LightVariant]:
+    variants: dict[str, LightVariant] = {}
+    for light in scene.lights:
+        program = lower_light(light, light_samples, diagnostics)
+        key = light_variant_key(light, program)
+        variants.setdefault(key, LightVariant(key, [])).lights.append(program)
+    return list(variants.values())
+
+
+def specialize_scene(scene: Scene, editable: list[str], *, materials: list[str] | None = None,
+                     diagnostics: Diagnostics | None = None) -> list[MaterialSpecialization]:
+    """Specialize every material the scene's meshes use (or those listed)."""
+    diagnostics = diagnostics if diagnostics is not None else Diagnostics()
+    lowered = lower_scene_materials(scene, diagnostics)
+    chosen = [path for path in lowered if path is not None]
+    if materials:
+        missing = [m for m in materials if m not in lowered]
+        for m in missing:
+            diagnostics.warn("no-material", m, "no mesh on the stage uses this material")
+        chosen = [m for m in chosen if m in materials]
+    if not materials and any(m.material_path is None or m.material_path not in scene.materials
+                             for m in scene.meshes):
+        chosen.append(None)
+    matched = {glob: False for glob in editable}
+    results = []
+    for path in chosen:
+        programs = lowered[path]
+        for glob in editable:
+            if matching_parameters(programs.surface, [glob]):
+                matched[glob] = True
+        results.append(MaterialSpecialization(
+            programs.path, programs, specialize(programs.surface, editable,
+                                                diagnostics=diagnostics)))
+    for glob, hit in matched.items():
+        if not hit:
+            diagnostics.warn("edit-glob", glob, "matches no material parameter on the stage")
+    return results
+
+
+def generate_shaders(spec: MaterialSpecialization, variants: list[LightVariant]) -> None:
+    """GLSL for the material's light-independent term and each light variant."""
+    from lightspeed.specialize.glsl_codegen import generate_shader
+
+    name = file_stem(spec.material)
+    spec.shaders["ambient"] = generate_shader(spec.specialized.dynamic, None,
+                                              spec.specialized.layout, name=f"{name}_ambient")
+    for variant in variants:
+        spec.shaders[variant.key] = generate_shader(spec.specialized.dynamic, variant.program,
+                                                    spec.specialized.layout,
+                                                    name=f"{name}_{variant.key}")
+
+
+def file_stem(path: str) -> str:
+    return re.sub(r"[^0-9A-Za-z_.-]+", "_", path.strip("/<>")) or "material"
