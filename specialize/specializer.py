@@ -199,6 +199,7 @@ class _Splitter:
         self.unrolled = unrolled
         self.channels: dict[int, str] = {}  # cached node id -> channel name
         self._value_channels: dict[tuple, str] = {}
+        self._defined: set[int] = set()  # variables the static program has assigned
         self.channel_types: dict[str, ir.IRType] = {}
         self.labels: dict[str, str] = {}
         self.static_statements: list = []
@@ -311,6 +312,7 @@ class _Splitter:
                 target = rename.get(stmt.var.id, stmt.var)
                 value = clone_expr(stmt.value, rename, {})
                 out.append(Assign(target, value))
+                self._defined.add(target.id)
                 if stmt.id in a.cached:
                     out.append(self._var_channel(stmt.id, target, flattened))
             elif isinstance(stmt, SetOutput) and stmt.id in a.cached:
@@ -320,9 +322,8 @@ class _Splitter:
             if stmt.cond.id in a.dynamic:
                 # Flatten: each branch runs on the state before the If.
                 for branch in (stmt.then, stmt.orelse):
-                    local = dict(rename)
-                    for key in _assigned_vars(branch):
-                        local[key.id] = Variable(f"{key.name}_flat", key.type)
+                    local, saved = self._saved_state(branch, rename, "flat")
+                    out.extend(saved)
                     out.extend(self._static_block(branch, local, True))
             else:
                 cond = clone_expr(stmt.cond, rename, {})
@@ -333,9 +334,8 @@ class _Splitter:
         elif isinstance(stmt, Illuminance):
             # Static values in a light loop are loop invariant: compute once,
             # on renamed variables (after the loop they are dynamic anyway).
-            local = dict(rename)
-            for key in _assigned_vars(stmt.body):
-                local[key.id] = Variable(f"{key.name}_lit", key.type)
+            local, saved = self._saved_state(stmt.body, rename, "lit")
+            out.extend(saved)
             out.extend(self._static_block(stmt.body, local, True))
         elif isinstance(stmt, (For, While)):
             body = self._static_block(stmt.body, rename, flattened)
@@ -356,6 +356,20 @@ class _Splitter:
         # Static joins after this statement whose value dynamic code reads.
         out.extend(self._join_channels_after(stmt, rename, flattened))
         return out
+
+    def _saved_state(self, block, rename: dict[int, Variable], tag: str):
+        """Rename the variables ``block`` assigns and copy their current values
+        into the copies: the block works on saved state and the variables
+        outside it are untouched afterwards (the paper's save/restore)."""
+        local = dict(rename)
+        saved = []
+        for var in _assigned_vars(block):
+            copy = Variable(f"{var.name}_{tag}", var.type)
+            outer = rename.get(var.id, var)
+            if outer.id in self._defined:
+                saved.append(Assign(copy, VarRef(outer)))
+            local[var.id] = copy
+        return local, saved
 
     def _var_channel(self, def_id: int, var: Variable, flattened: bool) -> SetOutput:
         name = self._channel(def_id, var.type, var.name)

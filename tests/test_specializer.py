@@ -285,6 +285,18 @@ def test_flattened_branches_each_see_the_state_before_the_conditional():
     assert all(np.isfinite(v).all() for v in static.values())
 
 
+def test_a_flattened_branch_reads_the_saved_value_before_reassigning_it():
+    def body(b, a, acc):
+        cl = b.light("Cl")
+        scale = b.var("scale", a + 2.0)
+        with b.if_(cl[2] > cl[1]):  # dynamic
+            b.set(scale, scale * 3.0)  # reads the value from before the If
+            b.set(acc, acc + cl * scale)
+        b.set(acc, acc + cl * scale)  # dynamic after the If: the join
+    points, rng = hand_points()
+    split_and_compare(light_loop_program(body), points, [light("sphere", rng)])
+
+
 def test_loop_that_caches_values_is_unrolled_with_its_break():
     def body(b, a, acc):
         cl = b.light("Cl")
