@@ -28,7 +28,9 @@ import numpy as np
 
 from . import blackbody
 
-__all__ = ["glsl_float", "glsl_int", "library_source", "SNIPPETS", "RADIANS", "DEGREES"]
+__all__ = ["DEGREES", "RADIANS", "SNIPPETS", "bilinear_function", "environment_functions",
+           "glsl_float", "glsl_int", "ies_function", "library_source", "search_code",
+           "wrap_int32"]
 
 # numpy's float32 np.radians / np.degrees multiply by these float32 constants.
 RADIANS = float(np.radians(np.float32(1.0)))
@@ -49,10 +51,14 @@ def glsl_float(x: float) -> str:
     return f"({text})" if text.startswith("-") else text
 
 
+def wrap_int32(x: int) -> int:
+    """An IR integer (int64 in numpy) as the GLSL int with the same low 32
+    bits: hashes in [2^31, 2^32) keep their bits, as uint32 casts need."""
+    return ((int(x) + 2 ** 31) % 2 ** 32) - 2 ** 31
+
+
 def glsl_int(x: int) -> str:
-    v = int(x)
-    if not -(2 ** 31) <= v < 2 ** 31:
-        raise OverflowError(f"integer {v} does not fit a GLSL int")
+    v = wrap_int32(x)
     return f"({v})" if v < 0 else str(v)
 
 
@@ -83,7 +89,9 @@ const float LS_PIO2 = {glsl_float(math.pi / 2.0)};
 const float LS_PIO4 = {glsl_float(math.pi / 4.0)};
 const float LS_INF = uintBitsToFloat(0x7f800000u);
 const float LS_RADIANS = {glsl_float(RADIANS)};
-const float LS_DEGREES = {glsl_float(DEGREES)};"""
+const float LS_DEGREES = {glsl_float(DEGREES)};
+const float LS_RAD_TO_DEG = {glsl_float(180.0 / math.pi)};
+const float LS_TWO_PI2 = {glsl_float(2.0 * math.pi * math.pi)};"""
 
 _POW = """// builtins._safe_pow: a negative base keeps its sign for odd integral
 // exponents, is real for even ones and 0 otherwise; 0^b is 1, 0 or inf.
@@ -142,7 +150,8 @@ float ls_acos(float x) {
 }
 """ + _vectorized("ls_acos", 1)
 
-_ATAN2 = """// Cephes atanf (~1 ulp) and numpy's arctan2 quadrants (signed zeros aside).
+_ATAN2 = """// Cephes atanf (~1 ulp) and numpy's arctan2 quadrants, signed zeros
+// included (the sign bit is read, so no compiler rewrite of -0.0 matters).
 float ls_atan(float x) {
     float a = abs(x);
     float y0 = 0.0;
@@ -155,9 +164,12 @@ float ls_atan(float x) {
     return x < 0.0 ? -y : y;
 }
 float ls_atan2(float y, float x) {
-    if (x == 0.0) return y > 0.0 ? LS_PIO2 : (y < 0.0 ? -LS_PIO2 : 0.0);
+    bool y_negative = floatBitsToInt(y) < 0;
+    bool x_negative = floatBitsToInt(x) < 0;
+    if (y == 0.0) return x_negative ? (y_negative ? -LS_PI : LS_PI) : y;
+    if (x == 0.0) return y_negative ? -LS_PIO2 : LS_PIO2;
     float r = ls_atan(y / x);
-    if (x < 0.0) r += y < 0.0 ? -LS_PI : LS_PI;
+    if (x < 0.0) r += y_negative ? -LS_PI : LS_PI;
     return r;
 }"""
 
@@ -195,7 +207,8 @@ def _blackbody_snippet() -> str:
         return f"const vec3 {name}[{n}] = vec3[{n}](\n    {entries});"
 
     return f"""// blackbody.blackbody_rgb: cubic Hermite through pxr's table every
-// {blackbody._STEP:g} K (slopes per table step), clamped to {blackbody.T_MIN:g}..{blackbody.T_MAX:g} K.
+// {blackbody._STEP:g} K (slopes per table step), clamped to
+// {blackbody.T_MIN:g}..{blackbody.T_MAX:g} K.
 {table("LS_BB_RGB", rgb)}
 {table("LS_BB_SLOPE", slope)}
 vec3 ls_blackbody(float kelvin) {{
@@ -211,12 +224,10 @@ vec3 ls_blackbody(float kelvin) {{
 }}"""
 
 
-_FINITE = """// The interpreter reports non-finite outputs and writes 0 instead.
-vec3 ls_finite(vec3 c) {
-    return vec3(isnan(c.x) || isinf(c.x) ? 0.0 : c.x,
-                isnan(c.y) || isinf(c.y) ? 0.0 : c.y,
-                isnan(c.z) || isinf(c.z) ? 0.0 : c.z);
-}"""
+_FINITE = """// builtins "finite_or_zero"; also what the interpreter writes for a
+// non-finite output component.
+float ls_finite(float x) { return isnan(x) || isinf(x) ? 0.0 : x; }
+""" + _vectorized("ls_finite", 1)
 
 _SHADOW = """// SHADOW HOOK: shadow maps come in a later issue.  Until then every light
 // sample is unoccluded, which is what the interpreter computes for shading
@@ -360,3 +371,140 @@ def bilinear_function(name: str, sampler: str, wrap_s: str, wrap_t: str) -> str:
             lines.append(f"    acc += texelFetch({sampler}, ivec2({col}, {row}), 0) * {weight};")
     lines += ["    return acc;", "}"]
     return "\n".join(lines)
+
+
+def ies_function(name: str, sampler: str, profile) -> tuple[str, np.ndarray]:
+    """GLSL ``float name(vec3 direction_light, float angle_scale, bool normalize)``
+    reproducing `IesProfile.evaluate`, and the candela table it reads.
+
+    The angles (and the two scale factors) are compile-time constant arrays;
+    the candela grid is an R32F texture: texel (v, h) = candela[h, v], with
+    the closing 360-degree row of a full profile appended as
+    `IesProfile.candela_at` does.
+    """
+    va = np.asarray(profile.vertical_angles, np.float64)
+    ha = np.asarray(profile.horizontal_angles, np.float64)
+    cd = np.asarray(profile.candela, np.float64)
+    if profile.symmetry == "full" and ha[-1] < 360.0:
+        ha = np.append(ha, 360.0)
+        cd = np.concatenate([cd, cd[:1]], axis=0)
+    nv, nh = va.size, ha.size
+    table = np.ascontiguousarray(cd, np.float32)  # (nh, nv): row h, column v
+
+    def const_array(label: str, values: np.ndarray) -> str:
+        items = ", ".join(glsl_float(v) for v in values)
+        return f"const float {label}[{values.size}] = float[{values.size}]({items});"
+
+    v_name, h_name = f"{name.upper()}_V", f"{name.upper()}_H"
+    fold = {
+        "quadrant": "float a = phi - 180.0 * floor(phi / 180.0); phi = min(a, 180.0 - a);",
+        "bilateral": "if (phi > 180.0) phi = 360.0 - phi;",
+        "bilateral-90-270": "phi = phi < 90.0 ? 180.0 - phi : (phi > 270.0 ? 540.0 - phi : phi);",
+    }.get(profile.symmetry, "")
+    lines = [f"// IES profile {profile.path!r} ({profile.symmetry}, {nv} x {nh} angles):",
+             "// IesProfile.evaluate - bilinear in (vertical, horizontal) angle, zero",
+             "// outside the vertical range, over the peak or the spherical mean.",
+             const_array(v_name, va)]
+    if nh > 1:
+        lines.append(const_array(h_name, ha))
+    lines += [
+        f"float {name}_cd(int h, int v) {{ return texelFetch({sampler}, ivec2(v, h), 0).r; }}",
+        f"float {name}(vec3 d, float angle_scale, bool normalize) {{",
+        # numpy's -z + 0.0: a zero vector reads the nadir (atan2(0, +0) = 0).
+        "    float theta = ls_atan2(sqrt(d.x * d.x + d.y * d.y), d.z == 0.0 ? 0.0 : -d.z);",
+        "    float phi = ls_atan2(d.y, d.x) * LS_RAD_TO_DEG;",
+        "    if (angle_scale > 0.0) theta = theta / angle_scale;",
+        "    else if (angle_scale < 0.0) theta = (theta - LS_PI) / -angle_scale + LS_PI;",
+        "    float th = theta * LS_RAD_TO_DEG;",
+        "    phi = phi - 360.0 * floor(phi / 360.0);",
+    ]
+    if fold:
+        lines.append("    " + fold)
+    lines += [
+        f"    if (!(th >= {v_name}[0] && th <= {v_name}[{nv - 1}])) return 0.0;",
+        "    " + search_code(f"{v_name}[{{i}}]", nv, "th", "iv"),
+        f"    float fv = clamp((th - {v_name}[iv]) / ({v_name}[iv + 1] - {v_name}[iv]), 0.0, 1.0);",
+        f"    float value = {name}_cd(0, iv) * (1.0 - fv) + {name}_cd(0, iv + 1) * fv;",
+    ]
+    if nh > 1:
+        lines += [
+            "    " + search_code(f"{h_name}[{{i}}]", nh, "phi", "ih"),
+            f"    float fh = clamp((phi - {h_name}[ih]) / ({h_name}[ih + 1] - {h_name}[ih]), "
+            "0.0, 1.0);",
+            f"    float lo = {name}_cd(ih, iv) * (1.0 - fv) + {name}_cd(ih, iv + 1) * fv;",
+            f"    float hi = {name}_cd(ih + 1, iv) * (1.0 - fv) + {name}_cd(ih + 1, iv + 1) * fv;",
+            "    value = lo * (1.0 - fh) + hi * fh;",
+        ]
+    mean, peak = float(profile.mean_candela), float(profile.max_candela)
+    lines += [f"    float scale = normalize ? {glsl_float(mean)} : {glsl_float(peak)};",
+              "    return scale <= 0.0 ? 0.0 : value / scale;",
+              "}"]
+    return "\n".join(lines), table
+
+
+def split_float64(x: np.ndarray) -> np.ndarray:
+    """x as (hi, lo) float32 pairs with hi + lo = x to ~2^-48 relative: CDFs
+    keep float64 resolution on a float32 GPU."""
+    x = np.asarray(x, np.float64)
+    hi = x.astype(np.float32)
+    lo = (x - hi.astype(np.float64)).astype(np.float32)
+    return np.stack([hi, lo], axis=-1)
+
+
+def environment_functions(prefix: str, samplers: dict[str, str], env,
+                          needed: set[str]) -> tuple[str, dict[str, np.ndarray]]:
+    """GLSL for one lat-long map (`EnvironmentMap`): ``{prefix}_radiance(dir)``,
+    ``{prefix}_sample(u)`` and ``{prefix}_pdf(dir)`` as ``needed``, and the
+    tables they read, keyed like ``samplers`` ("radiance", "marginal",
+    "conditional", "pdf" -> GLSL sampler name).
+
+    Sampling inverts the row CDF, then the chosen row's column CDF, exactly as
+    `EnvironmentMap.sample`; the CDFs are float64 split into float32 pairs
+    (RG32F), so the row and column chosen are numpy's, and the fraction within
+    a texel loses nothing to cancellation.
+    """
+    w, h = int(env.width), int(env.height)
+    data: dict[str, np.ndarray] = {}
+    lines: list[str] = [f"// Environment map {env.texture.path!r}: lookup {env.texture.width} x "
+                        f"{env.texture.height}, sampling tables {w} x {h}."]
+    if "radiance" in needed:
+        data["radiance"] = np.ascontiguousarray(env.texture.levels[0], np.float32)
+        lines.append(bilinear_function(f"{prefix}_texel", samplers["radiance"], "repeat", "clamp"))
+        lines.append(f"vec3 {prefix}_radiance(vec3 d) {{ "
+                     f"return {prefix}_texel(ls_dir_to_st(d)).rgb; }}")
+    if "sample" in needed or "pdf" in needed:
+        data["pdf"] = np.ascontiguousarray(env.texel_probability * (w * h), np.float32)
+        lines.append(f"""float {prefix}_pdf_at(int row, int col, float t) {{
+    float sin_theta = cos(LS_PI * (t - 0.5));
+    float p = texelFetch({samplers["pdf"]}, ivec2(col, row), 0).r;
+    return sin_theta > 1e-8 ? p / (LS_TWO_PI2 * max(sin_theta, 1e-8)) : 0.0;
+}}""")
+    if "sample" in needed:
+        data["marginal"] = split_float64(env.row_cdf)[None, :, :]        # (1, h + 1, 2)
+        data["conditional"] = split_float64(env.col_cdf)                 # (h, w + 1, 2)
+        le = "({node}.x < {x} || ({node}.x == {x} && {node}.y <= 0.0))"
+        marg = "texelFetch(" + samplers["marginal"] + ", ivec2({i}, 0), 0).xy"
+        cond = "texelFetch(" + samplers["conditional"] + ", ivec2({i}, row), 0).xy"
+        lines.append(f"""float {prefix}_fraction(float u, vec2 lo, vec2 hi) {{
+    float num = (u - lo.x) - lo.y;
+    float den = (hi.x - lo.x) + (hi.y - lo.y);
+    return clamp(num / max(den, 1e-30), 0.0, 1.0);
+}}
+vec4 {prefix}_sample(vec2 u) {{
+    u = clamp(u, 0.0, 0.99999994);
+    {search_code(marg, h + 1, "u.x", "row", le)}
+    float fy = {prefix}_fraction(u.x, {marg.format(i="row")}, {marg.format(i="row + 1")});
+    {search_code(cond, w + 1, "u.y", "col", le)}
+    float fx = {prefix}_fraction(u.y, {cond.format(i="col")}, {cond.format(i="col + 1")});
+    float s = (float(col) + fx) / {glsl_float(w)};
+    float t = 1.0 - (float(row) + fy) / {glsl_float(h)};
+    return vec4(ls_st_to_dir(vec2(s, t)), {prefix}_pdf_at(row, col, t));
+}}""")
+    if "pdf" in needed:
+        lines.append(f"""float {prefix}_pdf(vec3 d) {{
+    vec2 st = ls_dir_to_st(d);
+    int col = clamp(int((st.x - floor(st.x)) * {glsl_float(w)}), 0, {w - 1});
+    int row = clamp(int((1.0 - st.y) * {glsl_float(h)}), 0, {h - 1});
+    return {prefix}_pdf_at(row, col, st.y);
+}}""")
+    return "\n".join(lines), data
