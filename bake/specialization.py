@@ -5,11 +5,13 @@ program; a shot needs it for every material the meshes bind, with the user's
 editable-parameter globs applied to all of them, and GLSL for each pair of a
 material and a kind of light the stage holds ("model only what a scene
 requires": no light function for a type the stage lacks).  Lights with the
-same program structure (type, shaping, textures, IES, point/line
-treatment, sample count) share one shader; their parameters are uniforms.
+same program structure (type, shaping, point/line treatment, sample count)
+and the same IES profile or dome texture share one shader - those files'
+table sizes are compiled in - and their parameters are uniforms.
 """
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass, field
 
@@ -48,9 +50,12 @@ def light_variant_key(light: Light, program: LightProgram) -> str:
     if light.has_shaping:
         features.append("shaped")
         if light.param("shaping:ies:file"):
-            features.append("ies")
+            features.append(f"ies-{_file_tag(light.param('shaping:ies:file'))}")
     if light.param("texture:file"):
-        features.append("textured")
+        texture = _file_tag(light.param("texture:file"))
+        # A rect light's texture is swapped per light at draw time; a dome's
+        # sampling tables are compiled into its shader.
+        features.append(f"textured-{texture}" if light.type == "dome" else "textured")
     if light.type == "sphere" and light.param("treatAsPoint"):
         features.append("point")
     if light.type == "cylinder" and light.param("treatAsLine"):
@@ -100,18 +105,27 @@ def specialize_scene(scene: Scene, editable: list[str], *, materials: list[str] 
     return results
 
 
-def generate_shaders(spec: MaterialSpecialization, variants: list[LightVariant]) -> None:
-    """GLSL for the material's light-independent term and each light variant."""
+def generate_shaders(spec: MaterialSpecialization, variants: list[LightVariant],
+                     services=None) -> None:
+    """GLSL for the material's light-independent term and each light variant
+    (``services`` load the IES profiles and textures whose sizes the shaders
+    compile in)."""
     from lightspeed.specialize.glsl_codegen import generate_shader
 
     name = file_stem(spec.material)
     spec.shaders["ambient"] = generate_shader(spec.specialized.dynamic, None,
-                                              spec.specialized.layout, name=f"{name}_ambient")
+                                              spec.specialized.layout, name=f"{name}_ambient",
+                                              services=services)
     for variant in variants:
         spec.shaders[variant.key] = generate_shader(spec.specialized.dynamic, variant.program,
                                                     spec.specialized.layout,
-                                                    name=f"{name}_{variant.key}")
+                                                    name=f"{name}_{variant.key}",
+                                                    services=services)
 
 
 def file_stem(path: str) -> str:
     return re.sub(r"[^0-9A-Za-z_.-]+", "_", path.strip("/<>")) or "material"
+
+
+def _file_tag(path: str) -> str:
+    return file_stem(os.path.splitext(os.path.basename(path))[0])

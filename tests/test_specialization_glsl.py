@@ -1,0 +1,101 @@
+"""Oracle step 2 (DESIGN.md section 5): the static program in numpy plus the
+dynamic program as GLSL on llvmpipe equals the full program in numpy, for
+random materials (with and without textures, UsdTransform2d and primvar
+readers), random shading points, random lights of every type and random
+editable subsets edited after the bake, within float32 tolerance."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from lightspeed.bake.scene import Light
+from lightspeed.specialize.cache_compression import compress
+from lightspeed.specialize.glsl_codegen import generate_shader
+from lightspeed.specialize.gpu_evaluator import GpuEvaluator
+from lightspeed.specialize.interpreter import LightInstance, run_program
+from lightspeed.specialize.light_shaders import lower_light
+from lightspeed.specialize.specializer import specialize
+from lightspeed.specialize.usdshade_frontend import lower_material
+
+from test_specializer import (EDITABLE_GLOBS, Primvars, new_values, random_material,
+                              shading_points, texture_file)  # noqa: F401  (fixture)
+
+KINDS = ["sphere", "rect", "disk", "distant", "cylinder", "dome"]
+
+
+@pytest.fixture(scope="module")
+def gpu():
+    try:
+        evaluator = GpuEvaluator()
+    except Exception as exc:  # no EGL / GL 4.3 here
+        pytest.skip(f"no OpenGL 4.3 context through EGL: {exc}")
+    yield evaluator
+    evaluator.release()
+
+
+def random_light(kind: str, rng: np.random.Generator, index: int):
+    """A LightProgram of ``kind`` with random parameters (shaped sometimes)."""
+    m = np.eye(4)
+    m[3, :3] = [rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(1.0, 2.0)]
+    params = {"intensity": float(rng.uniform(0.5, 5)), "exposure": float(rng.uniform(-1, 1)),
+              "color": tuple(rng.uniform(0.2, 1, 3)), "specular": float(rng.uniform(0, 1)),
+              "normalize": bool(rng.integers(0, 2)), "radius": float(rng.uniform(0.1, 0.5)),
+              "enableColorTemperature": bool(rng.integers(0, 2)),
+              "colorTemperature": float(rng.uniform(2000, 9000)),
+              "width": float(rng.uniform(0.3, 1.5)), "height": float(rng.uniform(0.3, 1.5)),
+              "length": float(rng.uniform(0.5, 2)), "angle": float(rng.uniform(0.5, 10)),
+              "shadow:enable": False}
+    shaped = kind in ("sphere", "rect", "disk") and bool(rng.integers(0, 2))
+    if shaped:
+        params.update({"shaping:cone:angle": float(rng.uniform(30, 80)),
+                       "shaping:cone:softness": float(rng.uniform(0, 1)),
+                       "shaping:focus": float(rng.uniform(0, 3)),
+                       "shaping:focusTint": tuple(rng.uniform(0, 1, 3))})
+    light = Light(f"/World/L{index}", index, kind, m, params,
+                  {k: f"/World/L{index}.inputs:{k}" for k in params}, shaped, True,
+                  np.ones(2, bool), np.ones(2, bool))
+    return lower_light(light, 2)
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2 ** 31), textured=st.booleans(), compressed=st.booleans(),
+       edits=st.lists(st.sampled_from(EDITABLE_GLOBS), max_size=4, unique=True),
+       kinds=st.lists(st.sampled_from(KINDS), min_size=1, max_size=2, unique=True))
+def test_static_numpy_plus_dynamic_glsl_equals_the_full_program(gpu, texture_file, seed, textured,
+                                                                 compressed, edits, kinds):
+    rng = np.random.default_rng(seed)
+    material = random_material(rng, texture_file if textured else None)
+    program = lower_material(material).surface
+    n = 256
+    points = shading_points(n, rng, Primvars(st=rng.uniform(0, 2, (n, 2)),
+                                             rough=rng.uniform(0.05, 1, n)))
+    lights = [random_light(k, rng, i) for i, k in enumerate(kinds)]
+    bindings = new_values(program, edits, rng)
+    full = run_program(program, points, bindings=bindings, light_groups=True,
+                       lights=[LightInstance(lp.program, lp.bindings, lp.samples, i)
+                               for i, lp in enumerate(lights)])
+    sp = specialize(program, edits)
+    static = run_program(sp.static, points)
+    if compressed:
+        sp, _ = compress(sp, static)
+    floats, ints = sp.layout.pack({k: v for k, v in static.items()
+                                   if sp.layout.channels[k].stored}, n)
+
+    def shade(light, index):
+        compiled = gpu.compile(generate_shader(sp.dynamic, light, sp.layout))
+        try:
+            return gpu.shade(compiled, floats, ints, n, bindings,
+                             light.bindings if light is not None else None, None, None,
+                             light_index=index)
+        finally:
+            compiled.release()
+
+    unlit = shade(None, 0)
+    np.testing.assert_allclose(unlit, full["none"]["Ci"], rtol=1e-5, atol=1e-6)
+    for index, light in enumerate(lights):
+        got = shade(light, index) - unlit
+        want = full[index]["Ci"] - full["none"]["Ci"]
+        scale = max(np.abs(want).max(), 1e-6)
+        np.testing.assert_allclose(got, want, rtol=1e-3, atol=2e-4 * scale,
+                                   err_msg=f"{kinds[index]} light")
