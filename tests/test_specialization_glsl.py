@@ -18,10 +18,20 @@ from lightspeed.specialize.light_shaders import lower_light
 from lightspeed.specialize.specializer import specialize
 from lightspeed.specialize.usdshade_frontend import lower_material
 
+from PIL import Image
+
 from test_specializer import (EDITABLE_GLOBS, Primvars, new_values, random_material,
-                              shading_points, texture_file)  # noqa: F401  (fixture)
+                              shading_points)
 
 KINDS = ["sphere", "rect", "disk", "distant", "cylinder", "dome"]
+
+
+@pytest.fixture(scope="module")
+def texture_file(tmp_path_factory) -> str:
+    path = tmp_path_factory.mktemp("tex") / "noise.png"
+    noise = np.random.default_rng(3).integers(0, 255, (16, 16, 3), dtype=np.uint8)
+    Image.fromarray(noise, "RGB").save(path)
+    return str(path)
 
 
 @pytest.fixture(scope="module")
