@@ -127,5 +127,65 @@ def file_stem(path: str) -> str:
     return re.sub(r"[^0-9A-Za-z_.-]+", "_", path.strip("/<>")) or "material"
 
 
+class ShaderBenchmark:
+    """Compile and time a material's shaders on this machine's OpenGL:
+    compile+link (with llvmpipe's first-draw JIT) and one shading pass over
+    ``samples`` synthetic shading samples per light variant.  The static
+    program runs on points of a unit quad seen from above, so the cached
+    values are plausible; the timings measure the dynamic code's cost."""
+
+    def __init__(self, samples: int):
+        from lightspeed.specialize.gpu_evaluator import GpuEvaluator
+        from lightspeed.specialize.shading_points import ShadingServices
+
+        # Measure cold compiles: Mesa would otherwise serve repeats from disk.
+        os.environ.setdefault("MESA_SHADER_CACHE_DISABLE", "true")
+        self.samples = samples
+        self.gpu = GpuEvaluator()
+        self.renderer = self.gpu.ctx.info.get("GL_RENDERER", "unknown")
+        self.services = ShadingServices()
+
+    def points(self):
+        import numpy as np
+
+        from lightspeed.specialize.shading_points import ShadingPoints
+
+        n = self.samples
+        rng = np.random.default_rng(0)
+        p = np.column_stack([rng.uniform(-1, 1, (n, 2)), np.zeros(n)]).astype(np.float32)
+        up = np.tile(np.float32([0, 0, 1]), (n, 1))
+        eye = np.array([0.0, 0.0, 3.0], np.float32)
+        incident = (p - eye) / np.linalg.norm(p - eye, axis=1, keepdims=True)
+        globals_ = {"P": p, "N": up, "Ng": up, "I": incident.astype(np.float32),
+                    "time": np.zeros(n, np.float32), "seed": rng.integers(0, 2 ** 31, n),
+                    "prim_id": np.ones(n, np.int64)}
+        return ShadingPoints(n, globals_, self.services)
+
+    def measure(self, spec: MaterialSpecialization, variants: list[LightVariant]) -> dict:
+        from lightspeed.specialize.interpreter import run_program
+
+        sp = spec.specialized
+        static = run_program(sp.static, self.points(), diagnostics=self.services.diagnostics)
+        floats, ints = sp.layout.pack(static, self.samples)
+        params = {name: p.default for name, p in sp.dynamic.params.items()}
+        by_key = {v.key: v for v in variants}
+        timings = {}
+        for key, shader in spec.shaders.items():
+            compiled = self.gpu.compile(shader)
+            light = by_key[key].program if key in by_key else None
+            draws = []
+            for _ in range(3):  # the first pass allocates targets; keep the best
+                self.gpu.shade(compiled, floats, ints, self.samples, params,
+                               light.bindings if light else None)
+                draws.append(self.gpu.last_timings["draw"])
+            timings[key] = {"compile": compiled.compile_seconds * 1e3,
+                            "shade": min(draws) * 1e3}
+            compiled.release()
+        return timings
+
+    def release(self) -> None:
+        self.gpu.release()
+
+
 def _file_tag(path: str) -> str:
     return file_stem(os.path.splitext(os.path.basename(path))[0])

@@ -135,6 +135,9 @@ def build_parser() -> argparse.ArgumentParser:
     spec.add_argument("--light-samples", type=_positive_int, default=4,
                       help="samples per area/dome light compiled into the shaders (default 4)")
     spec.add_argument("--out", help="directory for the GLSL (default: <stage name>.glsl here)")
+    spec.add_argument("--measure", type=_positive_int, metavar="SAMPLES",
+                      help="also compile every shader on this machine's OpenGL and time "
+                           "shading SAMPLES synthetic shading samples per light")
     spec.add_argument("--json", action="store_true", help="print one JSON object")
 
     path = sub.add_parser("plugin-path", help="print the directory to add to PXR_PLUGINPATH_NAME")
@@ -274,8 +277,12 @@ def cmd_specialize(args, diagnostics: Diagnostics, progress: Progress) -> dict:
                                diagnostics=diagnostics)
     out_dir = args.out or f"{os.path.splitext(os.path.basename(args.stage))[0]}.glsl"
     outputs, report = [], []
+    bench = None
+    if args.measure:
+        from lightspeed.bake.specialization import ShaderBenchmark
+        bench = ShaderBenchmark(args.measure)
     for i, spec in enumerate(results):
-        generate_shaders(spec, variants)
+        generate_shaders(spec, variants, bench.services if bench else None)
         stats = spec.specialized.stats.as_dict()
         glsl = {}
         for key, shader in spec.shaders.items():
@@ -283,12 +290,19 @@ def cmd_specialize(args, diagnostics: Diagnostics, progress: Progress) -> dict:
             atomic_write(path, lambda temp, text=shader.source: _write_text(temp, text))
             outputs.append(os.path.abspath(path))
             glsl[key] = len(shader.source.encode())
-        report.append({"material": spec.material, **stats, "glsl_bytes": glsl,
-                       "parameters": sorted(spec.specialized.parameters)})
+        entry = {"material": spec.material, **stats, "glsl_bytes": glsl,
+                 "parameters": sorted(spec.specialized.parameters)}
+        if bench is not None:
+            entry["timings_ms"] = bench.measure(spec, variants)
+        report.append(entry)
         progress("specialize", (i + 1) / max(len(results), 1))
     text = _specialization_table(report, [v.key for v in variants])
-    return {"outputs": outputs, "materials": report,
-            "light_variants": [v.key for v in variants], "_text": text}
+    result = {"outputs": outputs, "materials": report,
+              "light_variants": [v.key for v in variants], "_text": text}
+    if bench is not None:
+        result["gl_renderer"] = bench.renderer
+        bench.release()
+    return result
 
 
 def _write_text(path: str, text: str) -> None:
@@ -310,6 +324,8 @@ def _specialization_table(report: list[dict], variants: list[str]) -> str:
         glsl = f"{sizes.get('ambient', 0)} / {min(per_light, default=0)}-{max(per_light, default=0)}"
         lines.append(f"{r['material'][:34]:34s} {ops:>30s} {cache:>19s} "
                      f"{r['editable_parameters']:>8d} {glsl:>34s}")
+        for key, t in r.get("timings_ms", {}).items():
+            lines.append(f"    {key:36s} compile {t['compile']:8.1f} ms   shade {t['shade']:8.2f} ms")
     return "\n".join(lines)
 
 

@@ -404,3 +404,16 @@ def test_authored_displacement_is_reported_as_unsupported():
     lower_material(material(surface(val("displacement", 0.1))), diag)
     assert [w.where for w in diag.by_category("unsupported-input")] == \
         [f"{SURF}.inputs:displacement"]
+
+
+def test_connection_cycle_warns_and_breaks_the_loop_with_defaults():
+    # Two transforms feeding each other, the second feeding the emission.
+    a, b_ = f"{MAT}/A", f"{MAT}/B"
+    mat = material(surface(con("emissiveColor", b_, "result")),
+                   shader(a, "UsdTransform2d", con("in", b_, "result")),
+                   shader(b_, "UsdTransform2d", con("in", a, "result")))
+    diag = Diagnostics()
+    programs = lower_material(mat, diag)
+    assert [w.category for w in diag.warnings].count("cycle") == 1
+    ci = run_program(programs.surface, points(1))["Ci"]
+    assert np.isfinite(ci).all()

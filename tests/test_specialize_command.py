@@ -1,0 +1,76 @@
+"""`lightspeed specialize`: the specializing compiler over a whole stage,
+writing the dynamic GLSL and the paper-style statistics."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from lightspeed.cli import main
+
+from stage_factory import add_light, add_quad, add_top_camera, new_stage, preview_material
+
+
+def stage_with_two_materials(tmp_path: Path) -> Path:
+    stage = new_stage(tmp_path / "shot.usda")
+    add_top_camera(stage, 2.0, (8, 8))
+    add_quad(stage, "/World/A", 1.0, material=preview_material(
+        stage, "/World/Looks/Red", diffuseColor=(0.8, 0.1, 0.1), roughness=0.4))
+    add_quad(stage, "/World/B", 1.0, center=(2, 0), material=preview_material(
+        stage, "/World/Looks/Coat", diffuseColor=(0.2, 0.2, 0.8), clearcoat=1.0))
+    add_light(stage, "sphere", "/World/Bulb", (0, 0, 2), radius=0.2)
+    add_light(stage, "rect", "/World/Key", (1, 0, 3))
+    stage.Save()
+    return tmp_path / "shot.usda"
+
+
+def run(capsys, *args):
+    code = main([*args, "--json"])
+    return code, json.loads(capsys.readouterr().out)
+
+
+def test_specialize_writes_one_shader_per_material_and_light_kind(tmp_path, capsys):
+    shot = stage_with_two_materials(tmp_path)
+    code, report = run(capsys, "specialize", str(shot), "--out", str(tmp_path / "glsl"))
+    assert code == 0
+    assert sorted(report["light_variants"]) == ["rect_k4", "sphere_k4"]
+    names = sorted(Path(p).relative_to(tmp_path / "glsl").as_posix() for p in report["outputs"])
+    assert names == sorted(f"World_Looks_{m}/{k}.frag" for m in ("Coat", "Red")
+                           for k in ("ambient", "rect_k4", "sphere_k4"))
+    for path in report["outputs"]:
+        assert Path(path).read_text().startswith("#version 430 core")
+    for m in report["materials"]:
+        assert m["ops_total"] == m["ops_static"] + m["ops_dynamic"] + m["ops_dead"]
+        assert m["cached_scalars"] >= m["cached_channels"] > 0
+        assert set(m["glsl_bytes"]) == {"ambient", "rect_k4", "sphere_k4"}
+
+
+def test_editable_roughness_is_reported_per_material(tmp_path, capsys):
+    shot = stage_with_two_materials(tmp_path)
+    _, light_only = run(capsys, "specialize", str(shot), "--out", str(tmp_path / "a"))
+    _, rough = run(capsys, "specialize", str(shot), "--edit", "*.inputs:roughness",
+                   "--out", str(tmp_path / "b"))
+    by_name = {m["material"]: m for m in rough["materials"]}
+    assert by_name["/World/Looks/Red"]["parameters"] == ["/World/Looks/Red/Surface.inputs:roughness"]
+    before = {m["material"]: m["ops_dynamic"] for m in light_only["materials"]}
+    assert by_name["/World/Looks/Red"]["ops_dynamic"] > before["/World/Looks/Red"]
+
+
+def test_a_glob_that_matches_nothing_warns(tmp_path, capsys):
+    shot = stage_with_two_materials(tmp_path)
+    code, report = run(capsys, "specialize", str(shot), "--edit", "*.inputs:sheen",
+                       "--out", str(tmp_path / "glsl"))
+    assert code == 0
+    assert any("*.inputs:sheen" in w and "matches no material parameter" in w
+               for w in report["warnings"])
+
+
+def test_material_option_limits_the_output_and_measure_times_the_shaders(tmp_path, capsys):
+    shot = stage_with_two_materials(tmp_path)
+    code, report = run(capsys, "specialize", str(shot), "--material", "/World/Looks/Red",
+                       "--measure", "256", "--out", str(tmp_path / "glsl"))
+    assert code == 0
+    (material,) = report["materials"]
+    assert material["material"] == "/World/Looks/Red"
+    for timing in material["timings_ms"].values():
+        assert timing["compile"] > 0 and timing["shade"] > 0
+    assert report["gl_renderer"]
