@@ -9,6 +9,8 @@ reduce runtime shader complexity through constant folding").
   ``x / 1 = x``, ``select`` and ``If`` on a literal condition.  ``x * 0 = 0``
   assumes ``x`` is finite, the usual shader-compiler assumption; it is what
   removes a whole clearcoat lobe when clearcoat is statically zero.
+* **Constant propagation** - a variable use whose every reaching definition
+  (from the dependence graph) assigns the same literal becomes that literal.
 * **Dead code** - assignments to variables nothing reads, and control flow
   left empty, are dropped, repeatedly, until nothing changes.
 """
@@ -23,16 +25,78 @@ from .ir import (Assign, Break, CacheRead, Call, Const, Continue, Expr, For, If,
 
 
 def simplify(program: Program) -> Program:
-    """Fold and prune until nothing changes."""
+    """Fold, propagate constants and prune until nothing changes."""
+    def rebuilt(body):
+        return Program(program.name, program.kind, body, dict(program.outputs),
+                       dict(program.params), program.source, program.notes)
+
     body, size = program.body, _count(program.body)
     while True:
-        body = _prune(_fold_block(body))
+        body = _prune(_fold_block(_propagate_constants(rebuilt(body))))
         new_size = _count(body)
         if new_size == size:
             break
         size = new_size
-    return Program(program.name, program.kind, body, dict(program.outputs), dict(program.params),
-                   program.source, program.notes)
+    return rebuilt(body)
+
+
+def _propagate_constants(program: Program) -> tuple:
+    """Replace each variable use whose every reaching definition assigns the
+    same literal by that literal (reaching definitions from the dependence
+    graph, so branches and loops are respected)."""
+    from .dependence_graph import DependenceGraph
+
+    graph = DependenceGraph(program)
+    literal_of: dict[int, Const] = {}
+    for stmt in ir.walk_statements(program.body):
+        if isinstance(stmt, Assign) and isinstance(stmt.value, Const):
+            literal_of[stmt.id] = stmt.value
+    replace: dict[int, Const] = {}
+    for use, defs in graph.defs_at_use.items():
+        values = [literal_of.get(d) for d in defs]
+        if values and all(v is not None for v in values):
+            first = values[0]
+            if all(v.type == first.type and np.array_equal(v.value, first.value) for v in values):
+                replace[use] = first
+    if not replace:
+        return program.body
+    memo: dict[int, Expr] = {}
+
+    def sub(expr: Expr) -> Expr:
+        if expr.id in memo:
+            return memo[expr.id]
+        out = expr
+        if isinstance(expr, VarRef) and expr.id in replace:
+            out = replace[expr.id]
+        elif isinstance(expr, Call):
+            args = tuple(sub(a) for a in expr.args)
+            if any(a is not b for a, b in zip(args, expr.args)):
+                out = Call(expr.op, args, expr.type)
+        memo[expr.id] = out
+        return out
+
+    return _map_statements(program.body, sub)
+
+
+def _map_statements(block, sub) -> tuple:
+    out: list = []
+    for stmt in block:
+        if isinstance(stmt, Assign):
+            out.append(Assign(stmt.var, sub(stmt.value)))
+        elif isinstance(stmt, SetOutput):
+            out.append(SetOutput(stmt.name, sub(stmt.value)))
+        elif isinstance(stmt, If):
+            out.append(If(sub(stmt.cond), _map_statements(stmt.then, sub),
+                          _map_statements(stmt.orelse, sub)))
+        elif isinstance(stmt, For):
+            out.append(For(stmt.var, stmt.start, stmt.stop, _map_statements(stmt.body, sub)))
+        elif isinstance(stmt, While):
+            out.append(While(sub(stmt.cond), _map_statements(stmt.body, sub), stmt.max_iterations))
+        elif isinstance(stmt, Illuminance):
+            out.append(Illuminance(_map_statements(stmt.body, sub)))
+        else:
+            out.append(stmt)
+    return tuple(out)
 
 
 def _count(block) -> int:
@@ -92,10 +156,12 @@ def fold_expr(expr: Expr, memo: dict[int, Expr] | None = None) -> Expr:
     return out
 
 
-def _fold_block(block) -> tuple:
+def _fold_block(block, memo: dict[int, Expr] | None = None) -> tuple:
+    """Fold every statement; ``memo`` is shared across the whole program so a
+    sub-expression used by several statements stays one node."""
+    memo = {} if memo is None else memo
     out: list = []
     for stmt in block:
-        memo: dict[int, Expr] = {}
         if isinstance(stmt, Assign):
             out.append(Assign(stmt.var, fold_expr(stmt.value, memo)))
         elif isinstance(stmt, SetOutput):
@@ -103,16 +169,16 @@ def _fold_block(block) -> tuple:
         elif isinstance(stmt, If):
             cond = fold_expr(stmt.cond, memo)
             if isinstance(cond, Const) and np.ndim(cond.value) == 0:
-                out.extend(_fold_block(stmt.then if bool(cond.value) else stmt.orelse))
+                out.extend(_fold_block(stmt.then if bool(cond.value) else stmt.orelse, memo))
             else:
-                out.append(If(cond, _fold_block(stmt.then), _fold_block(stmt.orelse)))
+                out.append(If(cond, _fold_block(stmt.then, memo), _fold_block(stmt.orelse, memo)))
         elif isinstance(stmt, For):
-            out.append(For(stmt.var, stmt.start, stmt.stop, _fold_block(stmt.body)))
+            out.append(For(stmt.var, stmt.start, stmt.stop, _fold_block(stmt.body, memo)))
         elif isinstance(stmt, While):
-            out.append(While(fold_expr(stmt.cond, memo), _fold_block(stmt.body),
+            out.append(While(fold_expr(stmt.cond, memo), _fold_block(stmt.body, memo),
                              stmt.max_iterations))
         elif isinstance(stmt, Illuminance):
-            out.append(Illuminance(_fold_block(stmt.body)))
+            out.append(Illuminance(_fold_block(stmt.body, memo)))
         else:
             out.append(stmt)
     return tuple(out)
@@ -164,6 +230,38 @@ def _prune(block) -> tuple:
         return tuple(out)
 
     return walk(block)
+
+
+def bind_parameters(program: Program, keep: set[str]) -> Program:
+    """Partial evaluation: every parameter not in ``keep`` takes its bound
+    (default) value as a literal, so what it makes constant folds away before
+    the split - a material whose clearcoat is 0 and not editable has no
+    clearcoat lobe at all."""
+    bound: dict[int, Expr] = {}
+
+    def substitute(expr: Expr, memo: dict) -> Expr:
+        if expr.id in memo:
+            return memo[expr.id]
+        out = expr
+        if isinstance(expr, ir.Param) and expr.name not in keep:
+            out = bound.setdefault(expr.id, Const(expr.default, expr.type))
+        elif isinstance(expr, Call):
+            args = tuple(substitute(a, memo) for a in expr.args)
+            if any(a is not b for a, b in zip(args, expr.args)):
+                out = Call(expr.op, args, expr.type)
+        elif isinstance(expr, ir.PrimvarRead):
+            fallback = substitute(expr.fallback, memo)
+            if fallback is not expr.fallback:
+                out = ir.PrimvarRead(expr.name, expr.type, fallback)
+        memo[expr.id] = out
+        return out
+
+    memo: dict = {}  # one for the program: shared sub-expressions stay shared
+
+    params = {n: p for n, p in program.params.items() if n in keep}
+    body = _map_statements(program.body, lambda e: substitute(e, memo))
+    return Program(program.name, program.kind, body, dict(program.outputs), params,
+                   program.source, program.notes)
 
 
 def cache_reads(program: Program) -> set[str]:

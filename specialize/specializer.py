@@ -5,6 +5,9 @@ Given a material's full IR program and the set of *dynamic* inputs - every
 light value (``L``, ``Cl``, ...: the light loop) plus the material parameters
 the user marks editable by glob over their USD attribute paths - the compiler
 
+0. binds the parameters that are not editable to their values and folds
+   what they make constant (`ir_simplify.py`): a material is specialized for
+   its own inputs before it is split;
 1. builds the dependence graph (`dependence_graph.py`) with a ``<dynamic>``
    node wired to the dynamic inputs and an ``<output>`` node on ``Ci``;
 2. marks every node reachable from ``<dynamic>`` dynamic, every node that does
@@ -45,6 +48,7 @@ from .diagnostics import Diagnostics
 from .ir import (Assign, Break, CacheRead, Call, Const, Continue, Expr, For, Global, If,
                  Illuminance, LightValue, Param, PrimvarRead, Program, SetOutput, VarRef,
                  Variable, While)
+from .ir_simplify import bind_parameters, simplify
 from .loop_unrolling import clone_expr, unroll_loops
 
 # Surface-side built-ins the GPU cannot recompute from the cache.
@@ -94,12 +98,20 @@ def matching_parameters(program: Program, globs: Iterable[str]) -> set[str]:
             if p.path and any(fnmatch.fnmatchcase(p.path, g) for g in globs)}
 
 
+def prepare(program: Program, editable: Iterable[str] = ()) -> tuple[Program, set[str]]:
+    """The program the split works on: parameters that are not editable are
+    bound to their values and folded away (partial evaluation), and the names
+    of the editable ones."""
+    dynamic_params = matching_parameters(program, editable)
+    return simplify(bind_parameters(program, dynamic_params)), dynamic_params
+
+
 def specialize(program: Program, editable: Iterable[str] = (), *,
                diagnostics: Diagnostics | None = None) -> SpecializedProgram:
     """Split ``program`` for the dynamic inputs: all lights plus the
     parameters whose paths match the ``editable`` globs."""
     diagnostics = diagnostics if diagnostics is not None else Diagnostics()
-    dynamic_params = matching_parameters(program, editable)
+    program, dynamic_params = prepare(program, editable)
     unrolled = 0
     while True:
         analysis = _Analysis(program, dynamic_params, diagnostics)

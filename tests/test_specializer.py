@@ -359,23 +359,24 @@ def test_a_light_only_edit_caches_the_whole_pattern_network(texture_file):
 
 
 def test_editable_roughness_moves_exactly_the_ops_that_depend_on_it():
+    from lightspeed.specialize.specializer import prepare
+
     material = random_material(np.random.default_rng(5), None)
-    program = lower_material(material).surface
-    base = DependenceGraph(program, outputs=["Ci"])
-    lights_only = base.reachable_from(DYNAMIC)
-    roughness = next(p for p in program.params.values() if p.path.endswith(".inputs:roughness"))
+    program, editable = prepare(lower_material(material).surface, ["*.inputs:roughness"])
+    (roughness,) = [program.params[n] for n in editable]
+    lights_only = DependenceGraph(program, outputs=["Ci"]).reachable_from(DYNAMIC)
     edited = DependenceGraph(program, outputs=["Ci"], dynamic_params=[roughness.name])
     newly_dynamic = edited.reachable_from(DYNAMIC) - lights_only
-    depends_on_roughness = edited.reachable_from(roughness.id)
+    # Exactly what depends on roughness and was not already dynamic moves.
+    assert newly_dynamic == edited.reachable_from(roughness.id) - lights_only
     live = edited.dependencies_of(OUTPUT)
-    assert newly_dynamic == (depends_on_roughness - lights_only)
-    assert roughness.id in newly_dynamic and newly_dynamic <= live | {roughness.id} | newly_dynamic
-    _, light_split, _ = preview(material)
-    _, rough_split, _ = preview(material, ["*.inputs:roughness"])
-    moved_calls = {n for n in newly_dynamic & live
-                   if isinstance(edited.nodes[n].ir_node, ir.Call)}
-    assert rough_split.stats.ops_dynamic - light_split.stats.ops_dynamic == len(moved_calls)
-    assert rough_split.parameters == {roughness.path: (roughness.name, roughness.type)}
+    moved_calls = {n for n in newly_dynamic & live if isinstance(edited.nodes[n].ir_node, ir.Call)}
+    assert moved_calls
+    split = specialize(lower_material(material).surface, ["*.inputs:roughness"])
+    lights_only_calls = {n for n in lights_only & live
+                         if isinstance(edited.nodes[n].ir_node, ir.Call)}
+    assert split.stats.ops_dynamic == len(lights_only_calls) + len(moved_calls)
+    assert split.parameters == {roughness.path: (roughness.name, roughness.type)}
 
 
 def test_an_editable_parameter_feeding_only_dead_code_adds_nothing():
@@ -512,13 +513,13 @@ def test_params_are_nodes_of_the_graph():
 
 def test_specialized_output_contract_names_channels_and_parameters():
     material = random_material(np.random.default_rng(8), None)
-    program, sp, _ = preview(material, ["*.inputs:metallic"])
+    program, sp, _ = preview(material, ["*.inputs:diffuseColor"])
     assert set(sp.static.outputs) == set(sp.layout.channels)
     reads = {n.name for n in sp.dynamic.walk_expressions() if isinstance(n, ir.CacheRead)}
     assert reads <= set(sp.layout.channels)
     assert {f"global:{g}" for g in LIGHT_GLOBALS} <= set(sp.layout.channels)
     (path,) = sp.parameters
-    assert path == f"{MAT}/Surface.inputs:metallic"
+    assert path == f"{MAT}/Surface.inputs:diffuseColor"
     assert math.isfinite(sp.stats.cached_scalars) and sp.stats.ops_total == (
         sp.stats.ops_static + sp.stats.ops_dynamic + sp.stats.ops_dead)
 
