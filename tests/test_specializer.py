@@ -523,3 +523,16 @@ def test_specialized_output_contract_names_channels_and_parameters():
     assert math.isfinite(sp.stats.cached_scalars) and sp.stats.ops_total == (
         sp.stats.ops_static + sp.stats.ops_dynamic + sp.stats.ops_dead)
 
+
+
+def test_an_editable_primvar_reader_fallback_is_forced_static_with_a_warning():
+    rng = np.random.default_rng(0)
+    while True:  # a material whose roughness comes from a primvar reader
+        material = random_material(rng, None)
+        if f"{MAT}/Rough" in material.nodes:
+            break
+    program, sp, diag = preview(material, [f"{MAT}/Rough.inputs:fallback"])
+    (warning,) = diag.by_category("cache-required")
+    assert "primvar 'rough'" in warning.message and "Rough.inputs:fallback" in warning.message
+    assert not any(isinstance(n, ir.PrimvarRead) for n in sp.dynamic.walk_expressions())
+    assert sp.parameters == {}  # the fallback reaches the GPU only through the cache
