@@ -22,10 +22,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .channel_layout import ChannelLayout
-from .ir import (Assign, CacheRead, Call, Const, Expr, For, If, Illuminance, PrimvarRead,
-                 Program, SetOutput, While)
+from .ir import CacheRead, Call, Const, Expr, PrimvarRead, Program, map_expressions
 from .ir_simplify import cache_reads, simplify
-from .loop_unrolling import clone_block
 from .specializer import SpecializedProgram
 
 
@@ -94,10 +92,9 @@ def _zero_like(channel):
 
 def _rewrite_channels(program, layout: ChannelLayout, literals: dict, aliases: dict):
     """Literal channels become constants, aliases read their twin."""
-    def visit(expr: Expr, memo: dict) -> Expr:
-        return _map_reads(expr, memo, layout, literals, aliases)
-
-    body = _map_block(program.body, visit)
+    memo: dict = {}
+    body = map_expressions(program.body,
+                           lambda expr: _map_reads(expr, memo, layout, literals, aliases))
     return Program(program.name, program.kind, body, dict(program.outputs),
                    dict(program.params), program.source, program.notes)
 
@@ -119,26 +116,3 @@ def _map_reads(expr: Expr, memo: dict, layout, literals, aliases) -> Expr:
         raise TypeError("dynamic programs read no primvars")
     memo[expr.id] = out
     return out
-
-
-def _map_block(block, visit) -> tuple:
-    out = []
-    for stmt in block:
-        memo: dict = {}
-        if isinstance(stmt, Assign):
-            out.append(Assign(stmt.var, visit(stmt.value, memo)))
-        elif isinstance(stmt, SetOutput):
-            out.append(SetOutput(stmt.name, visit(stmt.value, memo)))
-        elif isinstance(stmt, If):
-            out.append(If(visit(stmt.cond, memo), _map_block(stmt.then, visit),
-                          _map_block(stmt.orelse, visit)))
-        elif isinstance(stmt, For):
-            out.append(For(stmt.var, stmt.start, stmt.stop, _map_block(stmt.body, visit)))
-        elif isinstance(stmt, While):
-            out.append(While(visit(stmt.cond, memo), _map_block(stmt.body, visit),
-                             stmt.max_iterations))
-        elif isinstance(stmt, Illuminance):
-            out.append(Illuminance(_map_block(stmt.body, visit)))
-        else:
-            out.extend(clone_block((stmt,)))
-    return tuple(out)

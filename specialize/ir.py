@@ -447,6 +447,29 @@ def statement_expressions(stmt: Stmt) -> tuple[Expr, ...]:
     return ()
 
 
+def map_expressions(block: Sequence[Stmt], fn) -> tuple:
+    """The statements of ``block`` rebuilt with every root expression
+    replaced by ``fn(expr)`` (control flow kept, sub-blocks mapped too)."""
+    out: list = []
+    for stmt in block:
+        if isinstance(stmt, Assign):
+            out.append(Assign(stmt.var, fn(stmt.value)))
+        elif isinstance(stmt, SetOutput):
+            out.append(SetOutput(stmt.name, fn(stmt.value)))
+        elif isinstance(stmt, If):
+            out.append(If(fn(stmt.cond), map_expressions(stmt.then, fn),
+                          map_expressions(stmt.orelse, fn)))
+        elif isinstance(stmt, For):
+            out.append(For(stmt.var, stmt.start, stmt.stop, map_expressions(stmt.body, fn)))
+        elif isinstance(stmt, While):
+            out.append(While(fn(stmt.cond), map_expressions(stmt.body, fn), stmt.max_iterations))
+        elif isinstance(stmt, Illuminance):
+            out.append(Illuminance(map_expressions(stmt.body, fn)))
+        else:
+            out.append(stmt)
+    return tuple(out)
+
+
 def walk_expression(expr: Expr, seen: set[int] | None = None) -> Iterator[Expr]:
     """Each node of an expression DAG once, children before parents."""
     seen = set() if seen is None else seen

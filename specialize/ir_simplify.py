@@ -75,28 +75,7 @@ def _propagate_constants(program: Program) -> tuple:
         memo[expr.id] = out
         return out
 
-    return _map_statements(program.body, sub)
-
-
-def _map_statements(block, sub) -> tuple:
-    out: list = []
-    for stmt in block:
-        if isinstance(stmt, Assign):
-            out.append(Assign(stmt.var, sub(stmt.value)))
-        elif isinstance(stmt, SetOutput):
-            out.append(SetOutput(stmt.name, sub(stmt.value)))
-        elif isinstance(stmt, If):
-            out.append(If(sub(stmt.cond), _map_statements(stmt.then, sub),
-                          _map_statements(stmt.orelse, sub)))
-        elif isinstance(stmt, For):
-            out.append(For(stmt.var, stmt.start, stmt.stop, _map_statements(stmt.body, sub)))
-        elif isinstance(stmt, While):
-            out.append(While(sub(stmt.cond), _map_statements(stmt.body, sub), stmt.max_iterations))
-        elif isinstance(stmt, Illuminance):
-            out.append(Illuminance(_map_statements(stmt.body, sub)))
-        else:
-            out.append(stmt)
-    return tuple(out)
+    return ir.map_expressions(program.body, sub)
 
 
 def _count(block) -> int:
@@ -259,7 +238,7 @@ def bind_parameters(program: Program, keep: set[str]) -> Program:
     memo: dict = {}  # one for the program: shared sub-expressions stay shared
 
     params = {n: p for n, p in program.params.items() if n in keep}
-    body = _map_statements(program.body, lambda e: substitute(e, memo))
+    body = ir.map_expressions(program.body, lambda e: substitute(e, memo))
     return Program(program.name, program.kind, body, dict(program.outputs), params,
                    program.source, program.notes)
 
