@@ -145,10 +145,15 @@ class NormalMapFrame:
     matrix: tuple[Expr, Expr, Expr, Expr] | None = None
 
 
-def _ggx_d(n_dot_h: Expr, alpha: Expr) -> Expr:
+def _ggx_d(n_dot_h: Expr, sin2_h: Expr, alpha: Expr) -> Expr:
+    """GGX's D with its denominator ``cos^2 (a^2 - 1) + 1`` written as
+    ``a^2 cos^2 + sin^2``: near the peak of a glossy coat (a^2 ~ 1e-7) the
+    textbook form cancels catastrophically in float32, and the GPU's fused
+    multiply-adds then disagree with numpy by percents.  ``sin2_h`` comes from
+    a cross product, which keeps its relative precision as it vanishes."""
     a2 = alpha * alpha
-    denom = n_dot_h * n_dot_h * (a2 - 1.0) + 1.0
-    return a2 * INV_PI / vmax(denom * denom, 1e-12)
+    denom = a2 * n_dot_h * n_dot_h + sin2_h
+    return a2 * INV_PI / vmax(denom * denom, 1e-30)
 
 
 def _smith_g1(n_dot_x: Expr, alpha: Expr) -> Expr:
@@ -231,14 +236,18 @@ def preview_surface(b: ProgramBuilder, inputs: dict[str, Expr], opacity_mode: st
         with b.if_(n_dot_l > 0.0):
             h = b.var("H", normalize(light_dir + view.ref()))
             n_dot_h = saturate(dot(nf.ref(), h.ref()))
+            n_cross_h = call("cross", nf.ref(), h.ref())
+            sin2_h = b.var("sin2_NH", dot(n_cross_h, n_cross_h))
             v_dot_h = b.var("VdotH", saturate(dot(view.ref(), h.ref())))
             fresnel = _schlick(f0.ref(), f90.ref(), v_dot_h.ref())
             # Smith-GGX specular: D G F / (4 NdotL NdotV), times NdotL.
             geometric = (_smith_g1(n_dot_l.ref(), alpha.ref())
                          * _smith_g1(n_dot_v.ref(), alpha.ref()))
-            spec_lobe = _ggx_d(n_dot_h, alpha.ref()) * geometric / (4.0 * n_dot_v.ref())
+            spec_lobe = (_ggx_d(n_dot_h, sin2_h.ref(), alpha.ref()) * geometric
+                         / (4.0 * n_dot_v.ref()))
             coat_f = _schlick(f0_ior.ref(), 1.0, v_dot_h.ref())
-            coat_lobe = (clearcoat.ref() * coat_f * _ggx_d(n_dot_h, coat_alpha.ref())
+            coat_lobe = (clearcoat.ref() * coat_f
+                         * _ggx_d(n_dot_h, sin2_h.ref(), coat_alpha.ref())
                          * _smith_g1(n_dot_l.ref(), coat_alpha.ref())
                          * _smith_g1(n_dot_v.ref(), coat_alpha.ref()) / (4.0 * n_dot_v.ref()))
             base = 1.0 - clearcoat.ref() * coat_f

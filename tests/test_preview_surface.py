@@ -166,6 +166,20 @@ def test_ggx_peak_at_normal_incidence_is_f0_over_4_pi_alpha_squared():
                                rtol=1e-5)
 
 
+@pytest.mark.parametrize("roughness", [0.01, 0.02, 0.05])
+def test_a_near_mirror_lobe_is_resolved_in_float32_next_to_its_peak(roughness):
+    # Shading runs in float32.  With V = N, a light at 2 atan(alpha) from N
+    # puts H where D falls to a quarter of its peak; there cos^2(theta_h) is
+    # within a few float32 ulps of 1, so D's textbook denominator
+    # cos^2 (a^2 - 1) + 1 would be all rounding error.
+    alpha = roughness ** 2
+    to_light = direction(math.degrees(2.0 * math.atan(alpha)), 30.0)
+    out = shade(material(val("diffuseColor", (0.0, 0.0, 0.0)), val("roughness", roughness)),
+                lights=[delta_light(to_light, CL)])
+    expected = ggx(UP, UP, to_light, roughness, schlick_f0(1.5), 1.0) * CL * (UP @ to_light)
+    np.testing.assert_allclose(out["Ci"][0], expected, rtol=2e-3)
+
+
 def test_metallic_removes_diffuse_and_tints_specular_by_diffuse_colour():
     view, to_light = direction(40.0, 0.0), direction(35.0, 150.0)
     out = shade(material(val("diffuseColor", tuple(DC)), val("metallic", 1.0),
