@@ -14,7 +14,8 @@ from lightspeed.specialize.ir_simplify import cache_reads, simplify
 from lightspeed.specialize.specializer import specialize
 from lightspeed.specialize.usdshade_frontend import lower_material
 
-from test_specializer import (Primvars, dynamic_points, light, random_material, shading_points,
+from literal_primvars import LiteralPrimvars
+from test_specializer import (dynamic_points, light, random_material, shading_points,
                               split_and_compare)
 
 
@@ -35,7 +36,7 @@ def test_constant_channel_becomes_a_literal_and_identical_ones_share_a_slot():
     rng = np.random.default_rng(0)
     n = 30
     u = rng.uniform(0, 1, n)
-    points = shading_points(n, rng, Primvars(u=u, v=np.full(n, 0.25), w=u))
+    points = shading_points(n, rng, LiteralPrimvars(u=u, v=np.full(n, 0.25), w=u))
     sp = specialize(two_value_program())
     channels = run_program(sp.static, points)
     compressed, stats = compress(sp, channels)
@@ -62,7 +63,7 @@ def test_compressed_dynamic_program_gives_the_same_image():
     rng = np.random.default_rng(1)
     n = 30
     u = rng.uniform(0, 1, n)
-    points = shading_points(n, rng, Primvars(u=u, v=np.full(n, 0.25), w=u))
+    points = shading_points(n, rng, LiteralPrimvars(u=u, v=np.full(n, 0.25), w=u))
     split_and_compare(two_value_program(), points, [light("sphere", rng)], compressed=True)
 
 

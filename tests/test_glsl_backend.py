@@ -50,6 +50,8 @@ from lightspeed.specialize.light_shaders import lower_light
 from lightspeed.specialize.shading_points import ShadingPoints, ShadingServices
 from lightspeed.specialize.usdshade_frontend import lower_material
 
+from literal_primvars import LiteralPrimvars
+
 EXACT = dict(rtol=2.5e-7, atol=1e-30)
 TRANSCENDENTAL = dict(rtol=5e-6, atol=2e-6)
 INVERSE = dict(rtol=2e-5, atol=2e-6)
@@ -914,21 +916,6 @@ def test_break_and_continue_in_the_light_loop(gpu, unroll_limit):
 # the whole chain: specialize, static program in numpy, dynamic program in GLSL
 
 
-class _Primvars:
-    def __init__(self, **values):
-        self.values = {k: np.asarray(v, np.float32) for k, v in values.items()}
-
-    def primvar(self, name, width):
-        v = self.values.get(name)
-        return None if v is None else (v, np.ones(len(v), bool))
-
-    def primvar_derivative(self, name, width, axis):
-        return None
-
-    def surface_tangent(self, varname, axis):
-        raise AssertionError("no normal maps here")
-
-
 def _textured_material(texture: str) -> Material:
     surf, tex, reader = f"{MAT}/Surface", f"{MAT}/Texture", f"{MAT}/ST"
 
@@ -965,7 +952,7 @@ def test_static_numpy_plus_dynamic_glsl_equals_the_full_program(gpu, files, comp
     g = shading_points(n, seed=13)
     rng = np.random.default_rng(13)
     services = ShadingServices()
-    points = ShadingPoints(n, g, services, _Primvars(st=rng.uniform(0.0, 2.0, (n, 2))))
+    points = ShadingPoints(n, g, services, LiteralPrimvars(st=rng.uniform(0.0, 2.0, (n, 2))))
     sp = specialize(program, ["*.inputs:roughness", "*.inputs:metallic"])
     static = run_program(sp.static, points)
     if compressed:

@@ -25,6 +25,8 @@ from lightspeed.specialize.ir_builder import ProgramBuilder, color, vector
 from lightspeed.specialize.shading_points import ShadingPoints, ShadingServices
 from lightspeed.specialize.usdshade_frontend import lower_material
 
+from literal_primvars import LiteralPrimvars
+
 MAT = "/World/Looks/M"
 SURF = f"{MAT}/Surface"
 TEX = f"{MAT}/Tex"
@@ -62,26 +64,6 @@ def shader(path, shader_id, *inputs):
 def material(*inputs, nodes=()):
     all_nodes = (shader(SURF, "UsdPreviewSurface", *inputs),) + tuple(nodes)
     return Material(MAT, 1, {n.path: n for n in all_nodes}, Connection(SURF, "surface"))
-
-
-class Primvars:
-    """A PrimvarSource over literal per-point arrays and surface tangents."""
-
-    def __init__(self, tangents=None, tangent_varname="st", **values):
-        self.values = {k: np.asarray(v, np.float32) for k, v in values.items()}
-        self.tangents = tangents
-        self.tangent_varname = tangent_varname
-
-    def primvar(self, name, width):
-        v = self.values.get(name)
-        return None if v is None else (v, np.ones(len(v), bool))
-
-    def primvar_derivative(self, name, width, axis):
-        return None
-
-    def surface_tangent(self, varname, axis):
-        assert varname == self.tangent_varname
-        return np.asarray(self.tangents[axis], np.float32)
 
 
 def points(n=1, view=UP, normal=UP, geometric=None, primvars=None, services=None):
@@ -263,7 +245,7 @@ def test_opacity_threshold_cuts_out_to_zero_or_one():
     reader = shader(ST, "UsdPrimvarReader_float", val("varname", "alpha"))
     mat = material(con("opacity", ST, "result"), val("opacityThreshold", 0.5), nodes=[reader])
     alpha = [0.1, 0.49, 0.5, 0.51, 0.9]
-    pts = points(5, primvars=Primvars(alpha=alpha))
+    pts = points(5, primvars=LiteralPrimvars(alpha=alpha))
     programs = lower_material(mat)
     expected = [0.0, 0.0, 1.0, 1.0, 1.0]
     np.testing.assert_array_equal(run_program(programs.surface, pts)["Oi"], expected)
@@ -273,7 +255,7 @@ def test_opacity_threshold_cuts_out_to_zero_or_one():
 def test_opacity_without_threshold_is_clamped_to_the_unit_interval():
     reader = shader(ST, "UsdPrimvarReader_float", val("varname", "alpha"))
     mat = material(con("opacity", ST, "result"), nodes=[reader])
-    pts = points(3, primvars=Primvars(alpha=[-0.5, 0.3, 1.7]))
+    pts = points(3, primvars=LiteralPrimvars(alpha=[-0.5, 0.3, 1.7]))
     np.testing.assert_allclose(shade(mat, pts)["Oi"], [0.0, 0.3, 1.0], rtol=1e-6)
 
 
@@ -329,7 +311,7 @@ def mapped_normal(dp_ds, dp_dt):
 def test_tangent_space_normal_map_tilts_the_normal_along_the_surface_tangent(
         tmp_path, dp_ds, dp_dt):
     path = write_png(tmp_path / "n.png", np.tile(NORMAL_TEXEL, (2, 2, 1)))
-    pv = Primvars(tangents=(np.array([dp_ds]), np.array([dp_dt])), st=[[0.5, 0.5]])
+    pv = LiteralPrimvars(tangents=(np.array([dp_ds]), np.array([dp_dt])), st=[[0.5, 0.5]])
     to_light = direction(30.0, 60.0)
     out = shade(normal_map_material(path), points(primvars=pv),
                 lights=[delta_light(to_light, CL, specular=0.0)])
@@ -341,7 +323,7 @@ def test_tangent_space_normal_map_tilts_the_normal_along_the_surface_tangent(
 def test_normal_map_tangent_frame_comes_from_the_primvar_its_coordinates_read(tmp_path):
     path = write_png(tmp_path / "n.png", np.tile(NORMAL_TEXEL, (2, 2, 1)))
     dp_ds, dp_dt = np.array([0.0, 1.0, 0.0]), np.array([-1.0, 0.0, 0.0])
-    pv = Primvars(tangents=(dp_ds[None], dp_dt[None]), tangent_varname="uv", uv=[[0.5, 0.5]])
+    pv = LiteralPrimvars(tangents=(dp_ds[None], dp_dt[None]), tangent_varname="uv", uv=[[0.5, 0.5]])
     out = shade(normal_map_material(path, varname="uv"), points(primvars=pv))
     np.testing.assert_allclose(out["N"][0], mapped_normal(dp_ds, dp_dt), atol=1e-5)
 
@@ -349,7 +331,7 @@ def test_normal_map_tangent_frame_comes_from_the_primvar_its_coordinates_read(tm
 def test_back_face_of_a_normal_mapped_surface_uses_the_flipped_perturbed_normal(tmp_path):
     path = write_png(tmp_path / "n.png", np.tile(NORMAL_TEXEL, (2, 2, 1)))
     dp_ds, dp_dt = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
-    pv = Primvars(tangents=(dp_ds[None], dp_dt[None]), st=[[0.5, 0.5]])
+    pv = LiteralPrimvars(tangents=(dp_ds[None], dp_dt[None]), st=[[0.5, 0.5]])
     out = shade(normal_map_material(path), points(view=-UP, primvars=pv))
     np.testing.assert_allclose(out["N"][0], -mapped_normal(dp_ds, dp_dt), atol=1e-5)
 
@@ -358,7 +340,7 @@ def test_normal_map_frame_follows_a_rotation_of_its_texture_coordinates(tmp_path
     # st' = R(90 deg) st, so dP/ds' = -dP/dt and dP/dt' = dP/ds.
     path = write_png(tmp_path / "n.png", np.tile(NORMAL_TEXEL, (2, 2, 1)))
     dp_ds, dp_dt = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
-    pv = Primvars(tangents=(dp_ds[None], dp_dt[None]), st=[[0.25, 0.25]])
+    pv = LiteralPrimvars(tangents=(dp_ds[None], dp_dt[None]), st=[[0.25, 0.25]])
     mat = normal_map_material(path, transform=[val("rotation", 90.0)])
     out = shade(mat, points(primvars=pv), lights=[delta_light(UP, CL, specular=0.0)])
     np.testing.assert_allclose(out["N"][0], mapped_normal(-dp_dt, dp_ds), atol=1e-5)
@@ -387,7 +369,7 @@ def texture_material(path, *inputs, st_node=ST, extra=()):
 
 
 def texture_emission(mat, st, services=None):
-    pts = points(len(st), primvars=Primvars(st=st), services=services)
+    pts = points(len(st), primvars=LiteralPrimvars(st=st), services=services)
     return shade(mat, pts)["Ci"]
 
 
@@ -449,7 +431,7 @@ def test_unknown_source_colour_space_warns_at_the_attribute_and_reads_as_auto(tm
     path = write_png(tmp_path / "c.png", IMAGE)
     mat = texture_material(path, val("sourceColorSpace", "linear"))
     diag = Diagnostics()
-    pts = points(1, primvars=Primvars(st=[texel_st(1, 1)]))
+    pts = points(1, primvars=LiteralPrimvars(st=[texel_st(1, 1)]))
     ci = run_program(lower_material(mat, diag).surface, pts)["Ci"]
     assert [w.where for w in diag.by_category("bad-value")] == [f"{TEX}.inputs:sourceColorSpace"]
     np.testing.assert_allclose(ci[0], srgb_decode(IMAGE[1, 1] / 255.0), rtol=1e-5)
@@ -459,7 +441,7 @@ def test_unknown_wrap_mode_warns_at_the_attribute_and_uses_the_file_metadata(tmp
     path = write_png(tmp_path / "c.png", IMAGE)
     mat = texture_material(path, val("sourceColorSpace", "raw"), val("wrapS", "periodic"))
     diag = Diagnostics()
-    pts = points(1, primvars=Primvars(st=[(1.125, texel_st(0, 1)[1])]))
+    pts = points(1, primvars=LiteralPrimvars(st=[(1.125, texel_st(0, 1)[1])]))
     ci = run_program(lower_material(mat, diag).surface, pts)["Ci"]
     assert [w.where for w in diag.by_category("bad-value")] == [f"{TEX}.inputs:wrapS"]
     np.testing.assert_allclose(ci[0], 0.0, atol=1e-7)  # useMetadata on a PNG: black

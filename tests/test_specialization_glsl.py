@@ -9,19 +9,18 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from lightspeed.bake.scene import Light
 from lightspeed.specialize.cache_compression import compress
 from lightspeed.specialize.glsl_codegen import generate_shader
 from lightspeed.specialize.gpu_evaluator import GpuEvaluator
 from lightspeed.specialize.interpreter import LightInstance, run_program
-from lightspeed.specialize.light_shaders import lower_light
 from lightspeed.specialize.specializer import specialize
 from lightspeed.specialize.usdshade_frontend import lower_material
 
 from PIL import Image
 
-from test_specializer import (EDITABLE_GLOBS, Primvars, new_values, random_material,
-                              shading_points)
+from literal_primvars import LiteralPrimvars
+from test_specializer import (EDITABLE_GLOBS, new_values, random_light_program,
+                              random_material, shading_points)
 
 KINDS = ["sphere", "rect", "disk", "distant", "cylinder", "dome"]
 
@@ -44,29 +43,6 @@ def gpu():
     evaluator.release()
 
 
-def random_light(kind: str, rng: np.random.Generator, index: int):
-    """A LightProgram of ``kind`` with random parameters (shaped sometimes)."""
-    m = np.eye(4)
-    m[3, :3] = [rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(1.0, 2.0)]
-    params = {"intensity": float(rng.uniform(0.5, 5)), "exposure": float(rng.uniform(-1, 1)),
-              "color": tuple(rng.uniform(0.2, 1, 3)), "specular": float(rng.uniform(0, 1)),
-              "normalize": bool(rng.integers(0, 2)), "radius": float(rng.uniform(0.1, 0.5)),
-              "enableColorTemperature": bool(rng.integers(0, 2)),
-              "colorTemperature": float(rng.uniform(2000, 9000)),
-              "width": float(rng.uniform(0.3, 1.5)), "height": float(rng.uniform(0.3, 1.5)),
-              "length": float(rng.uniform(0.5, 2)), "angle": float(rng.uniform(0.5, 10)),
-              "shadow:enable": False}
-    shaped = kind in ("sphere", "rect", "disk") and bool(rng.integers(0, 2))
-    if shaped:
-        params.update({"shaping:cone:angle": float(rng.uniform(30, 80)),
-                       "shaping:cone:softness": float(rng.uniform(0, 1)),
-                       "shaping:focus": float(rng.uniform(0, 3)),
-                       "shaping:focusTint": tuple(rng.uniform(0, 1, 3))})
-    light = Light(f"/World/L{index}", index, kind, m, params,
-                  {k: f"/World/L{index}.inputs:{k}" for k in params}, shaped, True,
-                  np.ones(2, bool), np.ones(2, bool))
-    return lower_light(light, 2)
-
 
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 2 ** 31), textured=st.booleans(), compressed=st.booleans(),
@@ -78,9 +54,9 @@ def test_static_numpy_plus_dynamic_glsl_equals_the_full_program(gpu, texture_fil
     material = random_material(rng, texture_file if textured else None)
     program = lower_material(material).surface
     n = 256
-    points = shading_points(n, rng, Primvars(st=rng.uniform(0, 2, (n, 2)),
+    points = shading_points(n, rng, LiteralPrimvars(st=rng.uniform(0, 2, (n, 2)),
                                              rough=rng.uniform(0.05, 1, n)))
-    lights = [random_light(k, rng, i) for i, k in enumerate(kinds)]
+    lights = [random_light_program(k, rng, i) for i, k in enumerate(kinds)]
     bindings = new_values(program, edits, rng)
     full = run_program(program, points, bindings=bindings, light_groups=True,
                        lights=[LightInstance(lp.program, lp.bindings, lp.samples, i)

@@ -19,31 +19,19 @@ from lightspeed.specialize.diagnostics import Diagnostics
 from lightspeed.specialize.interpreter import LightInstance, run_program
 from lightspeed.specialize.ir import COLOR, FLOAT, Param, VarRef
 from lightspeed.specialize.ir_builder import ProgramBuilder, color, dot
-from lightspeed.specialize.light_shaders import lower_light
+from lightspeed.specialize.light_shaders import LightProgram, lower_light
 from lightspeed.specialize.loop_unrolling import SpecializationError
 from lightspeed.specialize.shading_points import ShadingPoints, ShadingServices
 from lightspeed.specialize.specializer import specialize
 from lightspeed.specialize.usdshade_frontend import lower_material
+
+from literal_primvars import LiteralPrimvars
 
 LIGHT_GLOBALS = ("P", "N", "Ng", "I", "time", "seed", "prim_id")
 MAT = "/World/Looks/M"
 
 
 # ------------------------------------------------------------------ helpers
-
-class Primvars:
-    def __init__(self, **values):
-        self.values = {k: np.asarray(v, np.float32) for k, v in values.items()}
-
-    def primvar(self, name, width):
-        v = self.values.get(name)
-        return None if v is None else (v, np.ones(len(v), bool))
-
-    def primvar_derivative(self, name, width, axis):
-        return None
-
-    def surface_tangent(self, varname, axis):
-        raise AssertionError("no normal maps here")
 
 
 def shading_points(n: int, rng: np.random.Generator, primvars=None, services=None):
@@ -58,8 +46,10 @@ def shading_points(n: int, rng: np.random.Generator, primvars=None, services=Non
     return ShadingPoints(n, globals_, services or ShadingServices(), primvars)
 
 
-def light(kind: str, rng: np.random.Generator, index: int = 0, samples: int = 2) -> LightInstance:
-    """A light of ``kind`` with random parameters above the points."""
+def random_light_program(kind: str, rng: np.random.Generator, index: int = 0,
+                         samples: int = 2) -> LightProgram:
+    """A light of ``kind`` with random parameters above the points, lowered
+    to its light shader (shaped sometimes, where UsdLux allows)."""
     m = np.eye(4)
     m[3, :3] = [rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(1.0, 2.0)]
     params = {"intensity": float(rng.uniform(0.5, 5)), "exposure": float(rng.uniform(-1, 1)),
@@ -79,7 +69,12 @@ def light(kind: str, rng: np.random.Generator, index: int = 0, samples: int = 2)
     desc = Light(f"/World/L{index}", index, kind, m, params,
                  {k: f"/World/L{index}.inputs:{k}" for k in params}, shaping, True,
                  np.ones(2, bool), np.ones(2, bool))
-    lp = lower_light(desc, samples)
+    return lower_light(desc, samples)
+
+
+def light(kind: str, rng: np.random.Generator, index: int = 0, samples: int = 2) -> LightInstance:
+    """A random light of ``kind`` as the interpreter's light instance."""
+    lp = random_light_program(kind, rng, index, samples)
     return LightInstance(lp.program, lp.bindings, lp.samples, index)
 
 
@@ -206,7 +201,7 @@ def test_static_plus_dynamic_equals_the_full_material_for_any_edit(texture_file,
     material = random_material(rng, texture_file if textured else None)
     program = lower_material(material).surface
     n = 64
-    pv = Primvars(st=rng.uniform(0, 2, (n, 2)), rough=rng.uniform(0.05, 1, n))
+    pv = LiteralPrimvars(st=rng.uniform(0, 2, (n, 2)), rough=rng.uniform(0.05, 1, n))
     points = shading_points(n, rng, pv)
     lights = [light(k, rng, i) for i, k in enumerate(kinds)]
     split_and_compare(program, points, lights, edits, new_values(program, edits, rng))
@@ -219,7 +214,7 @@ def test_compressed_cache_and_simplified_dynamic_program_stay_equal(texture_file
     rng = np.random.default_rng(seed)
     program = lower_material(random_material(rng, texture_file)).surface
     n = 48
-    points = shading_points(n, rng, Primvars(st=rng.uniform(0, 2, (n, 2)),
+    points = shading_points(n, rng, LiteralPrimvars(st=rng.uniform(0, 2, (n, 2)),
                                              rough=rng.uniform(0.05, 1, n)))
     lights = [light(k, rng, i) for i, k in enumerate(["sphere", "rect", "dome"])]
     split_and_compare(program, points, lights, edits, new_values(program, edits, rng),
@@ -243,7 +238,7 @@ def hand_points(n=40, seed=0):
     rng = np.random.default_rng(seed)
     a = rng.uniform(-1, 1, n)
     a[::5] = 0.0  # some lanes would divide by zero if a guard were ignored
-    return shading_points(n, rng, Primvars(a=a)), rng
+    return shading_points(n, rng, LiteralPrimvars(a=a)), rng
 
 
 def test_static_guard_inside_a_dynamic_branch_keeps_its_division_safe():
@@ -522,7 +517,6 @@ def test_specialized_output_contract_names_channels_and_parameters():
     assert path == f"{MAT}/Surface.inputs:diffuseColor"
     assert math.isfinite(sp.stats.cached_scalars) and sp.stats.ops_total == (
         sp.stats.ops_static + sp.stats.ops_dynamic + sp.stats.ops_dead)
-
 
 
 def test_an_editable_primvar_reader_fallback_is_forced_static_with_a_warning():

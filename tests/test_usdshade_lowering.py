@@ -27,6 +27,8 @@ from lightspeed.specialize.usdshade_nodes import (PREVIEW_SURFACE_INPUTS, PREVIE
                                                   UV_TEXTURE_INPUTS, UV_TEXTURE_TOKENS,
                                                   primvar_reader, transform_2d, uv_texture)
 
+from literal_primvars import LiteralPrimvars
+
 MAT = "/World/Looks/M"
 SURF = f"{MAT}/Surface"
 SDR = Sdr.Registry()
@@ -55,23 +57,6 @@ def material(*nodes, surface=SURF):
 
 def surface(*inputs, shader_id="UsdPreviewSurface"):
     return shader(SURF, shader_id, *inputs)
-
-
-class Primvars:
-    """A PrimvarSource over literal per-point arrays."""
-
-    def __init__(self, **values):
-        self.values = {k: np.asarray(v, np.float32) for k, v in values.items()}
-
-    def primvar(self, name, width):
-        v = self.values.get(name)
-        return None if v is None else (v, np.ones(len(v), bool))
-
-    def primvar_derivative(self, name, width, axis):
-        return None
-
-    def surface_tangent(self, varname, axis):
-        raise AssertionError("no normal map in these tests")
 
 
 def points(n=1, primvars=None, services=None):
@@ -252,7 +237,7 @@ READER = f"{MAT}/Reader"
 def test_connected_primvar_reader_is_coerced_to_the_colour_input(reader_type, values, expected):
     mat = material(surface(con("emissiveColor", READER)),
                    shader(READER, f"UsdPrimvarReader_{reader_type}", val("varname", "v")))
-    ci = emission_of(mat, 2, Primvars(v=values))
+    ci = emission_of(mat, 2, LiteralPrimvars(v=values))
     np.testing.assert_allclose(ci, expected, rtol=1e-6)
 
 
@@ -260,7 +245,7 @@ def test_primvar_reader_on_geometry_without_the_primvar_uses_its_fallback():
     mat = material(surface(con("emissiveColor", READER)),
                    shader(READER, "UsdPrimvarReader_float3", val("varname", "absent"),
                           val("fallback", (0.2, 0.3, 0.4))))
-    np.testing.assert_allclose(emission_of(mat, 2, Primvars(other=[1.0, 2.0])),
+    np.testing.assert_allclose(emission_of(mat, 2, LiteralPrimvars(other=[1.0, 2.0])),
                                [[0.2, 0.3, 0.4]] * 2, rtol=1e-6)
 
 
@@ -314,7 +299,7 @@ def test_connection_to_an_output_the_node_lacks_warns_and_uses_the_default():
                    shader(READER, "UsdPrimvarReader_float3", val("varname", "v")))
     diag = Diagnostics()
     ci = run_program(lower_material(mat, diag).surface,
-                     points(1, Primvars(v=[[1.0, 1.0, 1.0]])))["Ci"]
+                     points(1, LiteralPrimvars(v=[[1.0, 1.0, 1.0]])))["Ci"]
     assert [w.where for w in diag.by_category("bad-connection")] == [f"{SURF}.inputs:emissiveColor"]
     np.testing.assert_allclose(ci[0], 0.0)
 
@@ -323,7 +308,7 @@ def test_connection_of_incompatible_width_warns_and_uses_the_default():
     mat = material(surface(con("emissiveColor", READER)),
                    shader(READER, "UsdPrimvarReader_float2", val("varname", "st")))
     diag = Diagnostics()
-    ci = run_program(lower_material(mat, diag).surface, points(1, Primvars(st=[[0.5, 0.5]])))["Ci"]
+    ci = run_program(lower_material(mat, diag).surface, points(1, LiteralPrimvars(st=[[0.5, 0.5]])))["Ci"]
     assert [w.where for w in diag.by_category("type-mismatch")] == [f"{SURF}.inputs:emissiveColor"]
     np.testing.assert_allclose(ci[0], 0.0)
 
@@ -343,7 +328,7 @@ def test_material_without_preview_surface_falls_back_to_display_color(mat, at_fa
     # The warning names the prim at fault: the unknown shader, else the material.
     assert [w.where for w in diag.by_category("unsupported-material")] == [at_fault]
     # Lambert with L = N and Cl = pi returns the diffuse colour itself.
-    pv = Primvars(displayColor=[[0.9, 0.5, 0.1]], displayOpacity=[0.4])
+    pv = LiteralPrimvars(displayColor=[[0.9, 0.5, 0.1]], displayOpacity=[0.4])
     out = run_program(programs.surface, points(1, pv), lights=[delta_light_along_n([math.pi] * 3)])
     np.testing.assert_allclose(out["Ci"][0], np.array([0.9, 0.5, 0.1]) * 0.4, rtol=1e-5)
     assert out["Oi"][0] == pytest.approx(0.4)
