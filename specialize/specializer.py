@@ -53,7 +53,10 @@ from .loop_unrolling import clone_expr, unroll_loops
 
 # Surface-side built-ins the GPU cannot recompute from the cache.
 CACHE_REQUIRED = frozenset({"texture", "texture_valid", "surface_tangent"})
-LIGHT_LOOP_GLOBALS = ("P", "N", "Ng", "I", "time", "seed", "prim_id")
+# What a light shader may read of the surface point (lights are not motion
+# blurred, so no light reads ``time``; a surface that does caches it as a
+# value of its own).
+LIGHT_LOOP_GLOBALS = ("P", "N", "Ng", "I", "seed", "prim_id")
 DYNAMIC_OUTPUTS = ("Ci",)
 
 

@@ -48,11 +48,11 @@ def test_constant_channel_becomes_a_literal_and_identical_ones_share_a_slot():
     assert kept.stored and twin.alias_of == kept.name  # one slot for both
     # Scalars: acc (3) + u + v + w cached, v constant, w duplicate: the
     # paper's dynamic -> varying -> unique.
-    globals_scalars = 3 * 4 + 1 + 2
+    globals_scalars = 3 * 4 + 2  # P, N, Ng, I; seed, prim_id
     assert stats.dynamic_scalars == globals_scalars + 6
     # Constant over these points: acc's start (3), v (1), and of the globals
-    # Ng (3: every point faces +Z), time (1) and prim_id (1).
-    assert stats.varying_scalars == stats.dynamic_scalars - (3 + 1 + 3 + 1 + 1)
+    # Ng (3: every point faces +Z) and prim_id (1).
+    assert stats.varying_scalars == stats.dynamic_scalars - (3 + 1 + 3 + 1)
     assert stats.unique_scalars == stats.varying_scalars - 1
     # The compressed program reads only the kept channel of the three.
     reads = cache_reads(compressed.dynamic)

@@ -27,7 +27,9 @@ from lightspeed.specialize.usdshade_frontend import lower_material
 
 from literal_primvars import LiteralPrimvars
 
-LIGHT_GLOBALS = ("P", "N", "Ng", "I", "time", "seed", "prim_id")
+# What the light shaders read of the surface point (not time: lights do
+# not move within a frame).
+LIGHT_GLOBALS = ("P", "N", "Ng", "I", "seed", "prim_id")
 MAT = "/World/Looks/M"
 
 
@@ -504,6 +506,14 @@ def test_params_are_nodes_of_the_graph():
     g = DependenceGraph(b.build(), dynamic_params=["gain"])
     assert isinstance(g.nodes[p.id].ir_node, Param)
     assert p.id in g.reachable_from(DYNAMIC)
+
+
+@pytest.mark.parametrize("kind", ["sphere", "rect", "disk", "distant", "cylinder", "dome"])
+def test_light_shaders_read_only_the_cached_light_globals(kind):
+    program = random_light_program(kind, np.random.default_rng(4)).program
+    surface_globals = {n.name for n in program.walk_expressions()
+                       if isinstance(n, ir.Global) and n.name in ir.SURFACE_GLOBALS}
+    assert surface_globals <= set(LIGHT_GLOBALS)
 
 
 def test_specialized_output_contract_names_channels_and_parameters():
