@@ -146,6 +146,30 @@ def camera_rays(camera: Camera, film: np.ndarray, lens: np.ndarray, bucket: np.n
                       tmax.astype(np.float32), start.astype(np.float32))
 
 
+def project_to_film(camera: Camera, points: np.ndarray, bucket: int, width: int, height: int,
+                    render_origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Film positions (pixel units, the inverse of `camera_rays` through the
+    lens centre) and depths along the view axis of render-space ``points``,
+    seen by the camera at time ``bucket``.  Depth is the distance in front of
+    the camera (negative behind it)."""
+    transforms = np.asarray(camera.transforms, np.float64)
+    xf = transforms[min(int(bucket), len(transforms) - 1)].copy()
+    xf[3, :3] -= render_origin
+    world = np.column_stack([np.asarray(points, np.float64), np.ones(len(points))])
+    local = world @ np.linalg.inv(xf)
+    depth = -local[:, 2]
+    if camera.projection == "orthographic":
+        fx, fy = local[:, 0] * 10.0, local[:, 1] * 10.0
+    else:
+        safe = np.where(np.abs(depth) > 1e-12, depth, 1e-12)
+        fx = local[:, 0] / safe * camera.focal_length
+        fy = local[:, 1] / safe * camera.focal_length
+    ndc_x = (fx - camera.horizontal_aperture_offset) / (camera.horizontal_aperture * 0.5)
+    ndc_y = (fy - camera.vertical_aperture_offset) / (camera.vertical_aperture * 0.5)
+    film = np.column_stack([(ndc_x + 1.0) * 0.5 * width, (1.0 - ndc_y) * 0.5 * height])
+    return film, depth
+
+
 def render_origin(camera: Camera) -> np.ndarray:
     """The camera position at the middle of the shutter: the origin of render
     space (camera-relative world space)."""

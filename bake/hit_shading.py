@@ -162,18 +162,23 @@ class HitPrimvars:
 
 
 class HitShading:
-    """Builds shading points for hits and evaluates materials on them."""
+    """Builds shading points for hits and evaluates materials on them.
+
+    ``footprint`` is the spacing, in pixels, of the ray differentials that
+    size texture filters: one visibility sample spacing (``1/samples``) by
+    default, a shading cell's side for the bake's shading samples.
+    """
 
     def __init__(self, scene: Scene, tracer: RayTracer, materials: dict[str | None, MaterialPrograms],
                  services: ShadingServices, camera: Camera, width: int, height: int,
-                 samples: int, depth_of_field: bool):
+                 samples: int, depth_of_field: bool, footprint: float | None = None):
         self.scene = scene
         self.tracer = tracer
         self.materials = materials
         self.services = services
         self.camera = camera
         self.width, self.height = width, height
-        self.sample_spacing = 1.0 / samples
+        self.sample_spacing = footprint if footprint is not None else 1.0 / samples
         self.depth_of_field = depth_of_field
         self.motion_times = np.asarray(scene.motion_times, np.float32)
         self.mesh_material = [materials.get(m.material_path) or materials[None] for m in scene.meshes]

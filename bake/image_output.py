@@ -37,6 +37,10 @@ def atomic_write(path: str, write) -> None:
     fd, temp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=suffix, dir=directory)
     os.close(fd)
     try:
+        # mkstemp's private 0600 would hide the render from everyone else.
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(temp, 0o666 & ~mask)
         write(temp)
         os.replace(temp, path)
     except BaseException:

@@ -29,45 +29,25 @@ import numpy as np
 
 from lightspeed.specialize.diagnostics import Diagnostics
 from lightspeed.specialize.interpreter import ALL_LIGHTS, NO_LIGHTS, LightInstance, run_program
-from lightspeed.specialize.light_shaders import LightProgram, lower_light
+from lightspeed.specialize.light_shaders import LightProgram
 from lightspeed.specialize.shading_points import ShadingPoints, ShadingServices
-from lightspeed.specialize.usdshade_frontend import (MaterialPrograms,
-                                                     fallback_material_programs, lower_material)
 
-from .camera_rays import generate_camera_samples, render_origin
 from .hit_shading import HitShading, SurfaceHits
-from .pixel_filter import PixelFilter
 from .ray_tracer import RayHits, RayTracer
 from .scene import Scene
+from .shot_setup import SamplingSettings, prepare_shot, render_space_light, trace_shot
 from .vec3 import dot3, length3
-from .visibility import HitLists, trace_visibility
+from .visibility import HitLists, hit_depth, nearest_sample_front_hits
 
 SHADING_BATCH = 131072
 
 
 @dataclass(frozen=True)
-class ReferenceSettings:
-    """Quality settings of a reference render (the speed/accuracy knobs).
+class ReferenceSettings(SamplingSettings):
+    """Quality settings of a reference render (the speed/accuracy knobs): the
+    sampling settings plus whether shadow rays are cast."""
 
-    ``samples`` is S: S x S visibility samples per pixel.  ``light_samples``
-    is the number of samples each area or dome light takes per shading point.
-    ``resolution`` None uses the stage's render settings.
-    """
-
-    resolution: tuple[int, int] | None = None
-    samples: int = 4
-    seed: int = 0
-    light_samples: int = 4
-    pixel_filter: PixelFilter = PixelFilter()
-    opacity_threshold: float = 0.995
     shadows: bool = True
-    depth_of_field: bool = True
-
-    def __post_init__(self):
-        if self.samples < 1 or self.light_samples < 1:
-            raise ValueError("samples and light samples must be at least 1")
-        if not 0.0 < self.opacity_threshold <= 1.0:
-            raise ValueError("opacity threshold must be in (0, 1]")
 
 
 @dataclass
@@ -86,29 +66,6 @@ class RenderResult:
     stats: dict = field(default_factory=dict)
 
 
-def lower_scene_materials(scene: Scene, diagnostics: Diagnostics) -> dict[str | None, MaterialPrograms]:
-    """IR programs for every material the meshes use (None: the fallback)."""
-    materials: dict[str | None, MaterialPrograms] = {None: fallback_material_programs()}
-    used = {m.material_path for m in scene.meshes if m.material_path}
-    for path in sorted(used):
-        material = scene.materials.get(path)
-        materials[path] = (lower_material(material, diagnostics) if material is not None
-                           else materials[None])
-    return materials
-
-
-def render_space_light(program: LightProgram, origin: np.ndarray) -> dict:
-    """Bindings with the light's matrices moved into render space (from the
-    float64 transform: a float32 world matrix would lose the precision
-    camera-relative rendering is there to keep)."""
-    bindings = dict(program.bindings)
-    m = np.asarray(program.transform, np.float64).reshape(4, 4).copy()
-    m[3, :3] -= origin
-    bindings["light_to_world"] = m.reshape(16).astype(np.float32)
-    bindings["world_to_light"] = np.linalg.inv(m).reshape(16).astype(np.float32)
-    return bindings
-
-
 def render_reference(scene: Scene, settings: ReferenceSettings = ReferenceSettings(),
                      diagnostics: Diagnostics | None = None,
                      progress: Callable[[str, float], None] | None = None) -> RenderResult:
@@ -116,29 +73,18 @@ def render_reference(scene: Scene, settings: ReferenceSettings = ReferenceSettin
     report = progress or (lambda phase, fraction: None)
     timings: dict[str, float] = {}
     clock = time.perf_counter()
-    width, height = settings.resolution or scene.render_settings.resolution
-    dof = settings.depth_of_field and not scene.render_settings.disable_depth_of_field
-
-    origin = render_origin(scene.camera)
-    tracer = RayTracer(scene, origin)
-    materials = lower_scene_materials(scene, diagnostics)
-    light_programs = [lower_light(light, settings.light_samples, diagnostics) for light in scene.lights]
-    services = ShadingServices(diagnostics=diagnostics)
-    services.light_links = {i: light.light_link for i, light in enumerate(scene.lights)}
-    shading = HitShading(scene, tracer, materials, services, scene.camera, width, height,
-                         settings.samples, dof)
+    setup = prepare_shot(scene, settings, diagnostics)
+    width, height = setup.width, setup.height
+    origin, tracer, services, shading = setup.origin, setup.tracer, setup.services, setup.shading
+    light_programs, lights = setup.light_programs, setup.lights
     if settings.shadows:
         _install_shadow_queries(services, scene, tracer, shading)
-    lights = [LightInstance(lp.program, render_space_light(lp, origin), lp.samples, i, lp.path)
-              for i, lp in enumerate(light_programs)]
     timings["setup"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
     report("visibility", 0.0)
-    samples = generate_camera_samples(width, height, settings.samples, settings.seed,
-                                      len(scene.motion_times))
-    hits = trace_visibility(scene.camera, samples, tracer, shading, seed=settings.seed,
-                            opacity_threshold=settings.opacity_threshold, depth_of_field=dof)
+    hits = trace_shot(scene, setup, settings)
+    samples = hits.samples
     camera_rays, camera_seconds = tracer.rays_cast, tracer.seconds
     timings["visibility"] = time.perf_counter() - clock
     report("visibility", 1.0)
@@ -299,28 +245,15 @@ def _nearest_sample_aovs(hits: HitLists, scene: Scene, tracer: RayTracer, first_
     """Depth, normal and prim id of the front hit of the sample nearest each
     pixel centre (filtering ids or depths would invent values)."""
     samples = hits.samples
-    w, h, spp = samples.width, samples.height, samples.spp
-    film = samples.film.reshape(w * h, spp, 2)
-    centers = np.stack([np.arange(w * h) % w + 0.5, np.arange(w * h) // w + 0.5], axis=-1)
-    nearest = np.argmin(np.sum((film - centers[:, None, :]) ** 2, axis=-1), axis=1)
-    sample = np.arange(w * h) * spp + nearest
-    first = np.searchsorted(hits.sample, sample)
-    has_hit = (first < hits.count) & (hits.sample[np.minimum(first, max(hits.count - 1, 0))] == sample) \
-        if hits.count else np.zeros(len(sample), bool)
+    w, h = samples.width, samples.height
+    rows = nearest_sample_front_hits(hits)
+    has_hit = rows >= 0
     depth = np.full(w * h, np.inf, np.float32)
     normal = np.zeros((w * h, 3), np.float32)
     prim_id = np.zeros(w * h, np.uint32)
     if has_hit.any():
-        rows = first[has_hit]
-        s = sample[has_hit]
-        transforms = np.asarray(scene.camera.transforms, np.float64)
-        xf = transforms[np.minimum(samples.time_bucket[s], len(transforms) - 1)]
-        eye = xf[:, 3, :3] - tracer.origin
-        forward = -xf[:, 2, :3] / np.linalg.norm(xf[:, 2, :3], axis=-1, keepdims=True)
-        d = hits.rays.directions[s].astype(np.float64)
-        lens_origin = hits.rays.origins[s] - d * hits.rays.start[s, None]
-        p = lens_origin + d * hits.distance[rows, None]
-        depth[has_hit] = np.sum((p - eye) * forward, axis=-1)
-        normal[has_hit] = first_normal[s]
+        rows = rows[has_hit]
+        depth[has_hit] = hit_depth(hits, rows, scene.camera, tracer.origin)
+        normal[has_hit] = first_normal[hits.sample[rows]]
         prim_id[has_hit] = tracer.prim_ids[hits.mesh[rows]].astype(np.uint32)
     return depth.reshape(h, w), normal.reshape(h, w, 3), prim_id.reshape(h, w)

@@ -20,7 +20,7 @@ from lightspeed.specialize.light_shaders import LightProgram, lower_light
 from lightspeed.specialize.specializer import SpecializedProgram, matching_parameters, specialize
 from lightspeed.specialize.usdshade_frontend import MaterialPrograms
 
-from .reference_render import lower_scene_materials
+from .shot_setup import lower_scene_materials
 from .scene import Light, Scene
 
 

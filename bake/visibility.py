@@ -144,3 +144,37 @@ def trace_visibility(camera: Camera, samples: CameraSamples, tracer: RayTracer,
     return HitLists(samples, rays, sample, layer, mesh[order], tri[order], u[order], v[order],
                     dist[order], alpha[order], trans[order], transmittance,
                     hit_seed(seed, sample, layer))
+
+
+def nearest_sample_front_hits(hits: HitLists) -> np.ndarray:
+    """(pixels,) int64: for each pixel, the front hit of its visibility
+    sample nearest the pixel centre, or -1 where that sample hits nothing.
+    Depth and id images come from it: filtering ids or depths would invent
+    values."""
+    samples = hits.samples
+    w, h, spp = samples.width, samples.height, samples.spp
+    film = samples.film.reshape(w * h, spp, 2)
+    centers = np.stack([np.arange(w * h) % w + 0.5, np.arange(w * h) // w + 0.5], axis=-1)
+    nearest = np.argmin(np.sum((film - centers[:, None, :]) ** 2, axis=-1), axis=1)
+    sample = np.arange(w * h) * spp + nearest
+    rows = np.full(w * h, -1, np.int64)
+    if hits.count == 0:
+        return rows
+    first = np.searchsorted(hits.sample, sample)
+    found = (first < hits.count) & (hits.sample[np.minimum(first, hits.count - 1)] == sample)
+    rows[found] = first[found]
+    return rows
+
+
+def hit_depth(hits: HitLists, rows: np.ndarray, camera: Camera,
+              render_origin: np.ndarray) -> np.ndarray:
+    """Depth along the camera's view axis (at each sample's time) of hits."""
+    s = hits.sample[rows]
+    transforms = np.asarray(camera.transforms, np.float64)
+    xf = transforms[np.minimum(hits.samples.time_bucket[s], len(transforms) - 1)]
+    eye = xf[:, 3, :3] - render_origin
+    forward = -xf[:, 2, :3] / np.linalg.norm(xf[:, 2, :3], axis=-1, keepdims=True)
+    d = hits.rays.directions[s].astype(np.float64)
+    lens_origin = hits.rays.origins[s] - d * hits.rays.start[s, None]
+    p = lens_origin + d * hits.distance[rows, None]
+    return np.sum((p - eye) * forward, axis=-1).astype(np.float32)
