@@ -1,0 +1,28 @@
+"""Shadow geometry: the shot's triangles for shadow maps and shadow linking.
+
+Paper section 6.1, DESIGN.md section 3.4.  Lights move in the preview but
+geometry does not, so the bake keeps every mesh's triangles in render space
+(camera-relative, the space the deep framebuffer's positions are in) at the
+shading reference time, each tagged with its prim id - a light's shadow link
+mask, indexed by prim id, says which triangles cast its shadows - and whether
+its material is statically opaque (transparent casters need their opacity in
+a shadow map; opaque ones need depth only).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class ShadowGeometry:
+    positions: np.ndarray  # (vertices, 3) float32 render space
+    triangles: np.ndarray  # (triangles, 3) int32 indices into positions
+    prim_id: np.ndarray  # (triangles,) int32
+    opaque: np.ndarray  # (triangles,) bool: the material is statically opaque
+    double_sided: np.ndarray  # (triangles,) bool
+
+    @property
+    def triangle_count(self) -> int:
+        return int(self.triangles.shape[0])
