@@ -12,8 +12,9 @@ Conventions every command follows:
 
 Commands: ``info`` (what a stage syncs to), ``render`` (the reference
 final-frame render), ``demo`` (build the embedded demo shot and render it),
-``specialize`` (split the materials, write the dynamic GLSL), ``plugin-path``
-(where the Plug registration lives).
+``specialize`` (split the materials, write the dynamic GLSL), ``bake`` (the
+deep and indirect framebuffers and the bake layer beside the stage),
+``plugin-path`` (where the Plug registration lives).
 """
 from __future__ import annotations
 
@@ -75,7 +76,26 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, not {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive number, not {text!r}")
+    return value
+
+
 def _add_render_options(p: argparse.ArgumentParser, default_samples: int) -> None:
+    _add_sampling_options(p, default_samples)
+    p.add_argument("--no-shadows", action="store_true", help="render without ray-traced shadows")
+    p.add_argument("--display", help="OCIO display for the PNG (default: the config's)")
+    p.add_argument("--view", help="OCIO view for the PNG (default: the display's)")
+
+
+def _add_sampling_options(p: argparse.ArgumentParser, default_samples: int) -> None:
+    """What decides a frame's visibility samples: shared by render and bake,
+    so equal options give the same samples and hits."""
     p.add_argument("--camera", help="camera prim path (default: the render settings' camera, "
                                     "else the first camera on the stage)")
     p.add_argument("--frame", type=float, help="time code to render (default: the stage's start)")
@@ -91,11 +111,8 @@ def _add_render_options(p: argparse.ArgumentParser, default_samples: int) -> Non
                    help="pixel filter (default gaussian)")
     p.add_argument("--filter-width", type=float, default=2.0,
                    help="pixel filter width in pixels (default 2)")
-    p.add_argument("--no-shadows", action="store_true", help="render without ray-traced shadows")
     p.add_argument("--material-purpose", choices=("full", "preview"), default="full",
                    help="material binding purpose (default full)")
-    p.add_argument("--display", help="OCIO display for the PNG (default: the config's)")
-    p.add_argument("--view", help="OCIO view for the PNG (default: the display's)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -140,6 +157,26 @@ def build_parser() -> argparse.ArgumentParser:
                            "shading SAMPLES synthetic shading samples per light")
     spec.add_argument("--json", action="store_true", help="print one JSON object")
 
+    bake = sub.add_parser("bake", help="bake a shot for the preview: deep and indirect "
+                                       "framebuffers and shadow geometry beside the stage")
+    bake.add_argument("stage", help="USD stage file")
+    _add_sampling_options(bake, DEFAULT_SAMPLES)
+    bake.add_argument("--shading-rate", type=_positive_float, default=1.0, metavar="R",
+                      help="side of a shading cell in pixels (default 1; at or below 1/S every "
+                           "hit is shaded: per-sample shading)")
+    bake.add_argument("--edit", action="append", default=[], metavar="GLOB",
+                      help="editable material parameters by USD attribute path glob "
+                           "(repeatable; lights are always editable)")
+    bake.add_argument("--out", metavar="LAYER",
+                      help="bake layer to write (default: <stage>.lightspeed.usda beside the "
+                           "stage, its assets in <stage>.lightspeed/)")
+    bake.add_argument("--if-stale", action="store_true",
+                      help="skip the bake when an up-to-date bake with these settings exists")
+    bake.add_argument("--cpu-preview", metavar="EXR",
+                      help="also resolve the preview on the CPU (the dynamic programs over "
+                           "the deep framebuffer) into this multi-part EXR")
+    bake.add_argument("--json", action="store_true", help="print one JSON object")
+
     path = sub.add_parser("plugin-path", help="print the directory to add to PXR_PLUGINPATH_NAME")
     path.add_argument("--json", action="store_true")
     return parser
@@ -164,11 +201,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     progress.done()
     result.setdefault("outputs", [])
     result["warnings"] = [str(w) for w in diagnostics.warnings]
+    text = result.pop("_text", None)
     if args.json:
         print(json.dumps({"ok": True, "seconds": round(time.perf_counter() - start, 3), **result},
                          default=_json_default))
     else:
-        text = result.pop("_text", None)
         if text:
             print(text)
         for w in diagnostics.warnings:
@@ -212,11 +249,8 @@ def cmd_info(args, diagnostics: Diagnostics, progress: Progress) -> dict:
     return {"_text": format_scene_report(report)}
 
 
-def _render_stage(stage_path: str, args, diagnostics: Diagnostics, progress: Progress,
-                  exr_path: str, png_path: str) -> dict:
-    from lightspeed.bake.image_output import write_display_png, write_exr
-    from lightspeed.bake.pixel_filter import PixelFilter
-    from lightspeed.bake.reference_render import ReferenceSettings, render_reference
+def _sync_shot(stage_path: str, args, diagnostics: Diagnostics, progress: Progress):
+    """The stage as a shot for the sampling options (render and bake)."""
     from lightspeed.delegate.scene_sync import sync_stage
 
     motion = args.motion_samples or min(args.samples * args.samples, 32)
@@ -225,6 +259,16 @@ def _render_stage(stage_path: str, args, diagnostics: Diagnostics, progress: Pro
                        resolution=args.res, motion_samples=motion,
                        material_purpose=args.material_purpose, diagnostics=diagnostics)
     progress("sync", 1.0)
+    return scene
+
+
+def _render_stage(stage_path: str, args, diagnostics: Diagnostics, progress: Progress,
+                  exr_path: str, png_path: str) -> dict:
+    from lightspeed.bake.image_output import write_display_png, write_exr
+    from lightspeed.bake.pixel_filter import PixelFilter
+    from lightspeed.bake.reference_render import ReferenceSettings, render_reference
+
+    scene = _sync_shot(stage_path, args, diagnostics, progress)
     settings = ReferenceSettings(resolution=args.res, samples=args.samples, seed=args.seed,
                                  light_samples=args.light_samples,
                                  pixel_filter=PixelFilter(args.filter, args.filter_width),
@@ -329,6 +373,81 @@ def _specialization_table(report: list[dict], variants: list[str]) -> str:
     return "\n".join(lines)
 
 
+def cmd_bake(args, diagnostics: Diagnostics, progress: Progress) -> dict:
+    from lightspeed.bake.bake_assets import bake_layer_path, bake_status, write_bake
+    from lightspeed.bake.bake_pipeline import bake_name, bake_shot
+    from lightspeed.bake.input_hashes import scene_input_hashes
+    from lightspeed.bake.pixel_filter import PixelFilter
+    from lightspeed.bake.shot_bake import BakeSettings
+
+    layer = args.out or bake_layer_path(args.stage)
+    scene = _sync_shot(args.stage, args, diagnostics, progress)
+    settings = BakeSettings(resolution=args.res, samples=args.samples, seed=args.seed,
+                            light_samples=args.light_samples,
+                            pixel_filter=PixelFilter(args.filter, args.filter_width),
+                            shading_rate=args.shading_rate, editable=tuple(args.edit))
+    resolution = args.res or scene.render_settings.resolution
+    name = bake_name(scene.camera.path, settings, resolution)
+    hashes = scene_input_hashes(scene, settings, settings.editable)
+    previous = bake_status(layer, name, hashes)
+    status = "new" if previous.missing else ("fresh" if previous.fresh else "stale")
+    result = {"layer": os.path.abspath(layer), "bake": name, "previous": status,
+              "changed_inputs": previous.changed, "outputs": []}
+    if args.if_stale and status == "fresh":
+        result["_text"] = f"{name}: up to date in {layer}, nothing to do"
+        return result
+    bake, context = bake_shot(scene, settings, diagnostics, progress)
+    bake.input_hashes = hashes
+    progress("writing", 0.0)
+    clock = time.perf_counter()
+    files = write_bake(bake, layer)
+    bake.stats["seconds"]["writing"] = time.perf_counter() - clock
+    progress("writing", 1.0)
+    # The layer and its asset folder; the JSON lists every file.
+    result["outputs"] = [files[0], os.path.dirname(os.path.commonpath(files[1:]) + os.sep)
+                         if len(files) > 1 else files[0]]
+    result["assets"] = files[1:]
+    if args.cpu_preview:
+        from lightspeed.bake.cpu_resolve import preview_render_result, shade_from_deep_framebuffer
+        from lightspeed.bake.image_output import write_exr
+
+        progress("cpu preview", 0.0)
+        preview = preview_render_result(bake, context, shade_from_deep_framebuffer(context))
+        write_exr(preview, args.cpu_preview, {"stage": os.path.abspath(args.stage),
+                                              "camera": scene.camera.path, "bake": name})
+        result["outputs"].append(os.path.abspath(args.cpu_preview))
+        progress("cpu preview", 1.0)
+    stats = dict(bake.stats)
+    stats["bytes_on_disk"] = int(sum(os.path.getsize(p) for p in files))
+    result.update({"camera": scene.camera.path, "frame": scene.frame,
+                   "resolution": [bake.width, bake.height], "stats": stats})
+    if status == "stale":
+        diagnostics.warn("stale-bake", name, "the previous bake was stale, inputs changed: "
+                         + ", ".join(previous.changed) + "; re-baked")
+    result["_text"] = _bake_summary(name, layer, stats)
+    return result
+
+
+def _bake_summary(name: str, layer: str, stats: dict) -> str:
+    """The paper's Figs. 3-4 and 4-2 for this bake."""
+    lines = [f"bake {name} -> {layer}",
+             f"  visibility: {stats['visibility_samples']} samples, {stats['hits']} hits",
+             f"  shading samples: {stats['shading_samples_before_culling']} -> "
+             f"{stats['shading_samples']} after culling "
+             f"({stats['surface_shading_samples']} surface, "
+             f"{stats['background_shading_samples']} background; "
+             f"{stats['covered_pixels']} covered pixels)",
+             f"  IFB entries: {stats['ifb_entries_before_coalescing']} -> "
+             f"{stats['ifb_entries']} after coalescing",
+             "  channels (scalars) dynamic -> varying -> unique:"]
+    for material, c in stats["channels"].items():
+        lines.append(f"    {material:40s} {c['dynamic_scalars']} -> {c['varying_scalars']} -> "
+                     f"{c['unique_scalars']}")
+    lines.append(f"  bytes on disk: {stats['bytes_on_disk']}")
+    lines.append("  seconds: " + ", ".join(f"{k} {v:.2f}" for k, v in stats["seconds"].items()))
+    return "\n".join(lines)
+
+
 def cmd_plugin_path(args, diagnostics: Diagnostics, progress: Progress) -> dict:
     from lightspeed import plug_info_directory
 
@@ -337,7 +456,7 @@ def cmd_plugin_path(args, diagnostics: Diagnostics, progress: Progress) -> dict:
 
 
 COMMANDS = {"info": cmd_info, "render": cmd_render, "demo": cmd_demo,
-            "specialize": cmd_specialize, "plugin-path": cmd_plugin_path}
+            "specialize": cmd_specialize, "bake": cmd_bake, "plugin-path": cmd_plugin_path}
 
 
 if __name__ == "__main__":  # pragma: no cover
