@@ -57,13 +57,18 @@ CACHE_REQUIRED = frozenset({"texture", "texture_valid", "surface_tangent"})
 # blurred, so no light reads ``time``; a surface that does caches it as a
 # value of its own).
 LIGHT_LOOP_GLOBALS = ("P", "N", "Ng", "I", "seed", "prim_id")
+# A cached value recomputable from those globals in at most this many
+# built-in calls is recomputed by the dynamic program instead of stored.
+REMATERIALIZE_MAX_OPS = 12
 DYNAMIC_OUTPUTS = ("Ci",)
 
 
 @dataclass
 class SpecializationStats:
     """Counts in the spirit of the paper's Figs. 3-3 to 3-5: IR operations
-    (calls) total / static / dynamic / dead, and the cache size."""
+    (calls) total / static / dynamic / dead, and the cache size;
+    ``rematerialized`` counts the values the dynamic program recomputes from
+    the light globals instead of reading from the cache."""
 
     ops_total: int
     ops_static: int
@@ -74,6 +79,7 @@ class SpecializationStats:
     editable_parameters: int
     forced_static: int
     unrolled_loops: int
+    rematerialized: int = 0
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -149,6 +155,56 @@ class _Analysis:
             if any(u in self.dynamic and u in self.live for u in users[node]):
                 self.cached.add(node)
         self.has_light_loop = program.has_light_loop()
+        # Cached values the dynamic program can recompute from the cached
+        # light globals more cheaply than it can read them (section 3.4's
+        # cache size, traded for a few ALU ops); the rest get channels.
+        self.rematerialized = self._rematerializable() if self.has_light_loop else set()
+        self.stored = self.cached - self.rematerialized
+
+    def _rematerializable(self) -> set[int]:
+        """Cached values that are a few pure built-ins of the light-loop
+        globals (cached anyway) and constants, through variables set once by
+        such expressions - e.g. the view vector and the face-forward normal.
+        The dynamic program inlines them (`_Splitter._recompute`)."""
+        memo: dict[int, int | None] = {}
+        return {node for node in self.cached
+                if isinstance(self.graph.nodes[node].ir_node, (Call, VarRef))
+                and self._recompute_cost(self.graph.nodes[node].ir_node, memo) is not None}
+
+    def _recompute_cost(self, expr: Expr, memo: dict[int, int | None]) -> int | None:
+        """Built-in calls needed to recompute ``expr`` from the light globals,
+        or None when it cannot be (or costs more than the limit)."""
+        if expr.id in memo:
+            return memo[expr.id]
+        memo[expr.id] = None  # guards cycles through loop-carried variables
+        cost: int | None = 0
+        for node in ir.walk_expression(expr):
+            if isinstance(node, Global):
+                if node.name not in LIGHT_LOOP_GLOBALS:
+                    cost = None
+            elif isinstance(node, VarRef):
+                assign = self._single_assignment(node)
+                inner = self._recompute_cost(assign.value, memo) if assign is not None else None
+                cost = None if inner is None or cost is None else cost + inner
+            elif isinstance(node, Call):
+                if BUILTINS[node.op].context or _is_cache_required(node):
+                    cost = None
+                elif cost is not None:
+                    cost += 1
+            elif not isinstance(node, Const):
+                cost = None
+            if cost is None or cost > REMATERIALIZE_MAX_OPS:
+                return None
+        memo[expr.id] = cost
+        return cost
+
+    def _single_assignment(self, ref: VarRef) -> Assign | None:
+        """The one assignment reaching a variable use, if exactly one does."""
+        defs = self.graph.defs_at_use.get(ref.id, frozenset())
+        if len(defs) != 1:
+            return None
+        stmt = self.graph.nodes[next(iter(defs))].ir_node
+        return stmt if isinstance(stmt, Assign) else None
 
     def _dynamic_inputs_of(self, node: int, dynamic: set[int]) -> list[str]:
         g = self.graph
@@ -244,7 +300,7 @@ class _Splitter:
     def _static_needed_nodes(self) -> set[int]:
         """Static nodes the cached values (and the light-loop globals) need."""
         needed: set[int] = set()
-        for node in self.a.cached:
+        for node in self.a.stored:
             needed |= self.g.dependencies_of(node)
         return needed - self.a.dynamic
 
@@ -293,7 +349,7 @@ class _Splitter:
             ops_dead=len(calls) - len(live), cached_channels=len(layout.channels),
             cached_scalars=layout.float_slots + layout.int_slots,
             editable_parameters=len(self.dynamic_params), forced_static=len(self.a.forced),
-            unrolled_loops=self.unrolled)
+            unrolled_loops=self.unrolled, rematerialized=len(self.a.rematerialized))
 
     # ------------------------------------------------------ static program
     def _static_block(self, block, rename: dict[int, Variable], flattened: bool) -> tuple:
@@ -309,7 +365,7 @@ class _Splitter:
         memo: dict[int, Expr] = {}
         for root in roots:
             for node in ir.walk_expression(root):
-                if node.id in self.a.cached and node.id not in self.channels:
+                if node.id in self.a.stored and node.id not in self.channels:
                     name = self._channel(node.id, node.type, _label(node))
                     value = clone_expr(node, rename, memo)
                     if flattened and value.type.kind == "float":
@@ -322,13 +378,13 @@ class _Splitter:
         out: list = []
         out.extend(self._cache_outputs(ir.statement_expressions(stmt), rename, flattened))
         if isinstance(stmt, (Assign, SetOutput)):
-            needed = stmt.id in self._static_needed or stmt.id in a.cached
+            needed = stmt.id in self._static_needed or stmt.id in a.stored
             if isinstance(stmt, Assign) and needed and stmt.id not in a.dynamic:
                 target = rename.get(stmt.var.id, stmt.var)
                 value = clone_expr(stmt.value, rename, {})
                 out.append(Assign(target, value))
                 self._defined.add(target.id)
-                if stmt.id in a.cached:
+                if stmt.id in a.stored:
                     out.append(self._var_channel(stmt.id, target, flattened))
             elif isinstance(stmt, SetOutput) and stmt.id in a.cached:
                 name = self._channel(stmt.id, stmt.value.type, f"out_{stmt.name}")
@@ -468,8 +524,10 @@ class _Splitter:
         if expr.id in memo:
             return memo[expr.id]
         a = self.a
-        if expr.id in self.channels:
-            out: Expr = CacheRead(self.channels[expr.id], expr.type)
+        if expr.id in a.rematerialized:
+            out: Expr = self._recompute(expr)
+        elif expr.id in self.channels:
+            out = CacheRead(self.channels[expr.id], expr.type)
         elif expr.id in a.cached:
             raise AssertionError(f"cached node {expr!r} has no channel")
         elif isinstance(expr, VarRef):
@@ -486,6 +544,23 @@ class _Splitter:
             raise AssertionError(f"static {type(expr).__name__} reached dynamic code uncached")
         else:
             raise TypeError(f"cannot place {expr!r} in a dynamic program")
+        memo[expr.id] = out
+        return out
+
+    def _recompute(self, expr: Expr, memo: dict[int, Expr] | None = None) -> Expr:
+        """A rematerialized value rebuilt in dynamic code on the cached light
+        globals, its variables replaced by the expressions assigned to them."""
+        memo = {} if memo is None else memo
+        if expr.id in memo:
+            return memo[expr.id]
+        if isinstance(expr, Global):
+            out: Expr = CacheRead(f"global:{expr.name}", expr.type)
+        elif isinstance(expr, VarRef):
+            out = self._recompute(self.a._single_assignment(expr).value, memo)
+        elif isinstance(expr, Call):
+            out = Call(expr.op, tuple(self._recompute(c, memo) for c in expr.args), expr.type)
+        else:
+            out = expr
         memo[expr.id] = out
         return out
 

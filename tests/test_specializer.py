@@ -18,7 +18,7 @@ from lightspeed.specialize.dependence_graph import DYNAMIC, OUTPUT, DependenceGr
 from lightspeed.specialize.diagnostics import Diagnostics
 from lightspeed.specialize.interpreter import LightInstance, run_program
 from lightspeed.specialize.ir import COLOR, FLOAT, Param, VarRef
-from lightspeed.specialize.ir_builder import ProgramBuilder, color, dot
+from lightspeed.specialize.ir_builder import ProgramBuilder, color, dot, normalize, vmax
 from lightspeed.specialize.light_shaders import LightProgram, lower_light
 from lightspeed.specialize.loop_unrolling import SpecializationError
 from lightspeed.specialize.shading_points import ShadingPoints, ShadingServices
@@ -326,6 +326,77 @@ def test_loop_caching_values_beyond_the_unroll_limit_is_a_clear_error():
             b.set(acc, acc + cl * (a * call_float(i)))
     with pytest.raises(SpecializationError, match="static bound"):
         specialize(light_loop_program(body))
+
+
+def view_shading_program(extra_ops: int = 0) -> ir.Program:
+    """A surface whose light loop reads the view vector and the face-forward
+    normal (both a few built-ins of the light globals) and a primvar-scaled
+    albedo; ``extra_ops`` pads the view vector with that many more calls."""
+    b = ProgramBuilder("view", "surface", source="/view")
+    albedo = b.var("albedo", color(b.primvar("a", FLOAT, 0.0)) * 0.8)
+    eye = -b.global_("I")
+    for _ in range(extra_ops):
+        eye = eye * 1.5  # same direction, one more call
+    view = b.var("V", normalize(eye))
+    nf = b.var("Nf", ir.call("faceforward", normalize(b.global_("N")), b.global_("I"),
+                            b.global_("Ng")))
+    acc = b.var("acc", color(0.0))
+    with b.illuminance():
+        half = normalize(b.light("L") + view)
+        b.set(acc, acc + b.light("Cl") * albedo * vmax(dot(nf, half), 0.0))
+    b.output("Ci", acc)
+    return b.build()
+
+
+def stored_labels(sp) -> set[str]:
+    """What the cache stores besides the light globals, by source label."""
+    return {c.split("_", 1)[1] for c in sp.layout.channels if not c.startswith("global:")}
+
+
+def test_values_cheaply_recomputed_from_the_light_globals_are_not_cached():
+    from lightspeed.specialize.specializer import REMATERIALIZE_MAX_OPS
+
+    # The view vector at the cost limit: neg, the padding, normalize.
+    program = view_shading_program(extra_ops=REMATERIALIZE_MAX_OPS - 2)
+    points, rng = hand_points()
+    sp, _ = split_and_compare(program, points, [light("sphere", rng), light("rect", rng, 1)])
+    # The albedo reads a primvar and the accumulator starts as a constant
+    # (compression makes it a literal); V and Nf are recomputed.
+    assert stored_labels(sp) == {"albedo", "acc"}
+    assert sp.stats.rematerialized == 2
+    ops = [n.op for n in sp.dynamic.walk_expressions() if isinstance(n, ir.Call)]
+    assert "faceforward" in ops and ops.count("normalize") >= 3
+
+
+def test_a_value_too_costly_to_recompute_keeps_its_channel():
+    from lightspeed.specialize.specializer import REMATERIALIZE_MAX_OPS
+
+    program = view_shading_program(extra_ops=REMATERIALIZE_MAX_OPS - 1)
+    points, rng = hand_points()
+    sp, _ = split_and_compare(program, points, [light("disk", rng)])
+    assert stored_labels(sp) == {"albedo", "acc", "V"}
+    assert sp.stats.rematerialized == 1
+
+
+def test_a_recomputed_variable_follows_the_assignment_that_reaches_each_use():
+    b = ProgramBuilder("reassigned", "surface", source="/reassigned")
+    a = b.primvar("a", FLOAT, 0.0)
+    view = b.var("V", normalize(-b.global_("I")))
+    acc = b.var("acc", color(0.0))
+    with b.illuminance():
+        b.set(acc, acc + b.light("Cl") * vmax(dot(view, b.light("L")), 0.0))
+    b.set(view, normalize(b.global_("N")))  # straight-line: still recomputable
+    with b.illuminance():
+        b.set(acc, acc + b.light("Cl") * vmax(dot(view, b.light("L")), 0.0))
+    with b.if_(a > 0.0):  # after this, V is a join of two values: stored
+        b.set(view, normalize(b.global_("Ng")))
+    with b.illuminance():
+        b.set(acc, acc + b.light("Cl") * vmax(dot(view, b.light("L")), 0.0))
+    b.output("Ci", acc)
+    points, rng = hand_points()
+    sp, _ = split_and_compare(b.build(), points, [light("sphere", rng)])
+    assert "V" in stored_labels(sp)
+    assert sp.stats.rematerialized >= 2
 
 
 def call_float(var) -> ir.Expr:
