@@ -292,8 +292,9 @@ def _statistics(hits: HitLists, grouped: ShadingSamples, kept: ShadingSamples, i
                 materials: list[MaterialBake], width: int, height: int, timings: dict) -> dict:
     """The numbers of the paper's Figs. 3-4 and 4-2."""
     covered = int(np.count_nonzero(ifb.alpha > 0))
-    channels = {m.name: {k: m.block.compression[k]
-                         for k in ("dynamic_scalars", "varying_scalars", "unique_scalars")}
+    channels = {m.name: {**{k: m.block.compression[k]
+                            for k in ("dynamic_scalars", "varying_scalars", "unique_scalars")},
+                         "recomputed_scalars": m.specialized.stats.recomputed_scalars}
                 for m in materials}
     return {
         "width": width, "height": height, "pixels": width * height, "covered_pixels": covered,

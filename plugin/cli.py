@@ -439,10 +439,10 @@ def _bake_summary(name: str, layer: str, stats: dict) -> str:
              f"{stats['covered_pixels']} covered pixels)",
              f"  IFB entries: {stats['ifb_entries_before_coalescing']} -> "
              f"{stats['ifb_entries']} after coalescing",
-             "  channels (scalars) dynamic -> varying -> unique:"]
+             "  channels (scalars) dynamic -> varying -> unique (and recomputed instead):"]
     for material, c in stats["channels"].items():
         lines.append(f"    {material:40s} {c['dynamic_scalars']} -> {c['varying_scalars']} -> "
-                     f"{c['unique_scalars']}")
+                     f"{c['unique_scalars']} (+{c['recomputed_scalars']})")
     lines.append(f"  bytes on disk: {stats['bytes_on_disk']}")
     lines.append("  seconds: " + ", ".join(f"{k} {v:.2f}" for k, v in stats["seconds"].items()))
     return "\n".join(lines)

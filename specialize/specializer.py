@@ -68,7 +68,8 @@ class SpecializationStats:
     """Counts in the spirit of the paper's Figs. 3-3 to 3-5: IR operations
     (calls) total / static / dynamic / dead, and the cache size;
     ``rematerialized`` counts the values the dynamic program recomputes from
-    the light globals instead of reading from the cache."""
+    the light globals instead of reading from the cache, and
+    ``recomputed_scalars`` the cache scalars that saves."""
 
     ops_total: int
     ops_static: int
@@ -80,6 +81,7 @@ class SpecializationStats:
     forced_static: int
     unrolled_loops: int
     rematerialized: int = 0
+    recomputed_scalars: int = 0
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -349,7 +351,19 @@ class _Splitter:
             ops_dead=len(calls) - len(live), cached_channels=len(layout.channels),
             cached_scalars=layout.float_slots + layout.int_slots,
             editable_parameters=len(self.dynamic_params), forced_static=len(self.a.forced),
-            unrolled_loops=self.unrolled, rematerialized=len(self.a.rematerialized))
+            unrolled_loops=self.unrolled, rematerialized=len(self.a.rematerialized),
+            recomputed_scalars=self._recomputed_scalars())
+
+    def _recomputed_scalars(self) -> int:
+        """Scalars the recomputed values would have taken as channels (uses of
+        one variable reached by the same definitions share one channel)."""
+        widths: dict = {}
+        for node_id in self.a.rematerialized:
+            node = self.g.nodes[node_id].ir_node
+            key = (node.var.id, self.g.defs_at_use.get(node.id, frozenset())) \
+                if isinstance(node, VarRef) else node_id
+            widths[key] = node.type.width
+        return sum(widths.values())
 
     # ------------------------------------------------------ static program
     def _static_block(self, block, rename: dict[int, Variable], flattened: bool) -> tuple:

@@ -76,6 +76,7 @@ def test_bake_reports_the_papers_figures_consistently(capsys, shot):
     for channels in stats["channels"].values():
         assert channels["dynamic_scalars"] >= channels["varying_scalars"] \
             >= channels["unique_scalars"]
+        assert channels["recomputed_scalars"] >= 3  # at least the view vector
     assert stats["bytes_on_disk"] == sum(os.path.getsize(p) for p in report["assets"]) \
         + os.path.getsize(report["layer"])
     assert {"visibility", "shading_samples", "indirect_framebuffer", "deep_framebuffer",

@@ -364,6 +364,7 @@ def test_values_cheaply_recomputed_from_the_light_globals_are_not_cached():
     # (compression makes it a literal); V and Nf are recomputed.
     assert stored_labels(sp) == {"albedo", "acc"}
     assert sp.stats.rematerialized == 2
+    assert sp.stats.recomputed_scalars == 3 + 3  # V and Nf, one channel each
     ops = [n.op for n in sp.dynamic.walk_expressions() if isinstance(n, ir.Call)]
     assert "faceforward" in ops and ops.count("normalize") >= 3
 
@@ -375,7 +376,7 @@ def test_a_value_too_costly_to_recompute_keeps_its_channel():
     points, rng = hand_points()
     sp, _ = split_and_compare(program, points, [light("disk", rng)])
     assert stored_labels(sp) == {"albedo", "acc", "V"}
-    assert sp.stats.rematerialized == 1
+    assert sp.stats.rematerialized == 1 and sp.stats.recomputed_scalars == 3
 
 
 def test_a_recomputed_variable_follows_the_assignment_that_reaches_each_use():
