@@ -34,7 +34,7 @@ from .shot_bake import ShotBake
 
 
 def light_configs(context: BakeContext) -> list:
-    return [ALL_LIGHTS, NO_LIGHTS] + list(range(len(context.lights)))
+    return [ALL_LIGHTS, NO_LIGHTS] + [light.index for light in context.lights]
 
 
 def shade_full(context: BakeContext) -> dict:
@@ -110,13 +110,13 @@ def _shade_background(context: BakeContext, colors: dict) -> None:
                                "seed": np.zeros(n, np.int64), "prim_id": np.zeros(n, np.int64)},
                            context.services)
     origin = context.shading.tracer.origin
-    for i, lp in enumerate(context.light_programs):
+    for lp, light in zip(context.light_programs, context.lights):
         if lp.background is None:
             continue
         out = run_program(lp.background, points, bindings=render_space_light(lp, origin),
                           diagnostics=context.services.diagnostics)
         colors[ALL_LIGHTS][ids] += out["Cl"]
-        colors[i][ids] += out["Cl"]
+        colors[light.index][ids] += out["Cl"]
 
 
 def resolve_images(bake: ShotBake, colors: dict, light_paths: list[str]) -> dict:

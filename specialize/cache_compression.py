@@ -63,8 +63,7 @@ def compress(specialized: SpecializedProgram, channels: dict[str, np.ndarray]
             aliases[name] = twin
         else:
             by_content[key] = name
-    dynamic = _rewrite_channels(specialized.dynamic, layout, literals, aliases)
-    dynamic = simplify(dynamic)
+    dynamic = simplify(_rewrite_channels(specialized.dynamic, layout, literals, aliases))
     still_read = cache_reads(dynamic)
     # Channels no dynamic code reads any more (simplification removed their
     # last use) need no storage; aliases of those go too.  The light-loop
@@ -84,6 +83,26 @@ def compress(specialized: SpecializedProgram, channels: dict[str, np.ndarray]
         literal_channels=sorted(n for n in literals if n not in unread),
         aliased_channels=dict(aliases), unread_channels=unread)
     return replace(specialized, dynamic=dynamic, layout=compressed_layout), stats
+
+
+def apply_compression(specialized: SpecializedProgram, compressed_layout: ChannelLayout
+                      ) -> SpecializedProgram:
+    """``specialized`` rewritten for a compressed layout that `compress`
+    produced from the same specialization (a stored bake's): the very same
+    dynamic program, without the frame's data.  Raises ValueError when the
+    layout does not belong to this specialization."""
+    layout = specialized.layout
+    if list(layout.channels) != list(compressed_layout.channels) or any(
+            layout.channels[n].type != compressed_layout.channels[n].type for n in layout.channels):
+        raise ValueError(f"{specialized.source or specialized.name}: the stored channel layout "
+                         "does not match this material's specialization")
+    literals = {n: c.literal for n, c in compressed_layout.channels.items() if c.literal is not None}
+    aliases = {n: c.alias_of for n, c in compressed_layout.channels.items()
+               if c.alias_of is not None}
+    # Unread channels were made zero literals after simplification; they are
+    # read by nothing, so inlining them up front yields the same program.
+    dynamic = simplify(_rewrite_channels(specialized.dynamic, layout, literals, aliases))
+    return replace(specialized, dynamic=dynamic, layout=compressed_layout)
 
 
 def _zero_like(channel):

@@ -50,7 +50,8 @@ from .ir import (Assign, Break, CacheRead, Call, Const, Continue, Expr, For, Glo
                  Variable, VarRef, While)
 
 __all__ = ["FoldedUniform", "GlslCodegenError", "GlslShader", "SamplerSpec", "ShaderStats",
-           "UniformSpec", "VERTEX_SHADER", "evaluate_folded", "generate_shader", "glsl_type"]
+           "UniformSpec", "VERTEX_SHADER", "evaluate_folded", "generate_shader", "glsl_type",
+           "with_sample_list"]
 
 # A full-screen triangle from gl_VertexID: no vertex buffer needed.
 VERTEX_SHADER = """#version 430 core
@@ -1277,6 +1278,41 @@ SUPPORTED_BUILTINS = frozenset(_OPS) | {"shadow", "shadow_dir", "ies", "environm
 # Host evaluation of uniform sub-expressions
 # --------------------------------------------------------------------------
 
+# How a fragment finds its shading sample.  By default fragment (x, y) of
+# the target shades sample y * u_width + x.  A host that shades a subset -
+# the preview's refinement levels (paper 5.2) - compiles the same source with
+# SAMPLE_LIST_DEFINE inserted after the #version line: fragment j of the
+# rows from u_row0 on then shades the block row held by texel j of
+# u_sample_list, and the channels are read at that row's texel of
+# textures u_channel_width wide.
+SAMPLE_LIST_DEFINE = "#define LS_SAMPLE_LIST 1"
+SAMPLE_LIST_UNIFORMS = [
+    "#ifdef LS_SAMPLE_LIST",
+    "uniform usampler2D u_sample_list;  // block rows to shade, u_width per row",
+    "uniform int u_row0;                // first target row of this block's list",
+    "uniform int u_channel_width;       // texels per row of the channel textures",
+    "#endif",
+]
+SAMPLE_INDEXING = [
+    "#ifdef LS_SAMPLE_LIST",
+    "    ivec2 ls_frag = ivec2(gl_FragCoord.xy);",
+    "    int ls_j = (ls_frag.y - u_row0) * u_width + ls_frag.x;",
+    "    if (ls_j < 0 || ls_j >= u_count) discard;",
+    "    int ls_row = int(texelFetch(u_sample_list, ivec2(ls_j % u_width, ls_j / u_width), 0).r);",
+    "    ivec2 ls_texel = ivec2(ls_row % u_channel_width, ls_row / u_channel_width);",
+    "#else",
+    "    ivec2 ls_texel = ivec2(gl_FragCoord.xy);",
+    "    if (ls_texel.y * u_width + ls_texel.x >= u_count) discard;",
+    "#endif",
+]
+
+
+def with_sample_list(source: str) -> str:
+    """``source`` compiled in sample-list mode (see SAMPLE_LIST_DEFINE)."""
+    version, _, rest = source.partition("\n")
+    return f"{version}\n{SAMPLE_LIST_DEFINE}\n{rest}"
+
+
 def evaluate_folded(expr: Expr, bindings: Mapping[str, Any],
                     memo: dict[int, Any] | None = None) -> Any:
     """The value of a uniform sub-expression, computed exactly as the
@@ -1372,7 +1408,7 @@ def generate_shader(dynamic: Program, light: Any, layout: ChannelLayout, *, name
         "layout(location = 0) out vec4 ls_color;",
         "uniform int u_count;   // shading samples",
         "uniform int u_width;   // texels per row of the channel textures and the target",
-    ]
+    ] + SAMPLE_LIST_UNIFORMS
     if light is not None:
         header += ["uniform int u_light_index;",
                    f"const int LS_K = {sb.light_samples};"]
@@ -1396,9 +1432,7 @@ def generate_shader(dynamic: Program, light: Any, layout: ChannelLayout, *, name
             channel_decls.append(f"{gtype} {var};  // {cname}")
             channel_inits.append(f"{var} = {init};")
 
-    body = ["void main() {",
-            "    ivec2 ls_texel = ivec2(gl_FragCoord.xy);",
-            "    if (ls_texel.y * u_width + ls_texel.x >= u_count) discard;"]
+    body = ["void main() {"] + SAMPLE_INDEXING
     body += [f"    vec4 ls_f{t} = texelFetch(u_ch_f{t}, ls_texel, 0);"
              for t in sorted(sb.float_textures)]
     body += [f"    uvec4 ls_i{t} = texelFetch(u_ch_i{t}, ls_texel, 0);"

@@ -23,7 +23,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .glsl_codegen import GlslShader, SamplerSpec, evaluate_folded
+from .glsl_codegen import GlslShader, SamplerSpec, evaluate_folded, with_sample_list
 from .glsl_library import wrap_int32
 
 __all__ = ["ChannelTextures", "CompiledShader", "GlslCompileError", "GpuEvaluator",
@@ -127,6 +127,7 @@ class GpuEvaluator:
         self._targets: dict[tuple[int, int], tuple[Any, Any]] = {}
         self._link_textures: dict[tuple[int, int], Any] = {}
         self.last_timings: dict[str, float] = {}
+        self.next_texture_unit = 0
 
     # ------------------------------------------------------------ lifetime
     def release(self) -> None:
@@ -148,14 +149,17 @@ class GpuEvaluator:
         self.release()
 
     # ------------------------------------------------------------- compile
-    def compile(self, shader: GlslShader) -> CompiledShader:
+    def compile(self, shader: GlslShader, *, sample_list: bool = False) -> CompiledShader:
         """Compile and link ``shader``; raises `GlslCompileError` quoting the
-        failing source lines.  Records compile+link seconds (after finish)."""
+        failing source lines.  Records compile+link seconds (after finish).
+        ``sample_list`` compiles the sample-list mode (`with_sample_list`),
+        which the caller draws with its own list and target."""
         self.ctx.finish()
         start = time.perf_counter()
+        source = with_sample_list(shader.source) if sample_list else shader.source
         try:
             program = self.ctx.program(vertex_shader=shader.vertex_source,
-                                       fragment_shader=shader.source)
+                                       fragment_shader=source)
         except self._moderngl.Error as exc:
             raise GlslCompileError(_annotate_compile_error(str(exc), shader.source,
                                                            shader.name)) from None
@@ -169,7 +173,8 @@ class GpuEvaluator:
         # with the real texture formats: draw one sample now so that compile
         # time is counted here and `shade` times only shading.
         warm_start = time.perf_counter()
-        self._warm_up(compiled)
+        if not sample_list:
+            self._warm_up(compiled)
         compiled.compile_seconds = (linked - start) + (time.perf_counter() - warm_start)
         return compiled
 
@@ -276,6 +281,32 @@ class GpuEvaluator:
                        light_index: int = 0) -> np.ndarray:
         """Shade an uploaded deep framebuffer (the interactive path: the
         channels stay on the GPU while parameters change)."""
+        extra = self.bind(compiled, channels, params, light_bindings, light_link, resources,
+                          light_index=light_index)
+        tex, fbo = self._target(channels.width, channels.height)
+        fbo.use()
+        self.ctx.finish()
+        start = time.perf_counter()
+        compiled.vao.render(self._moderngl.TRIANGLES, vertices=3)
+        self.ctx.finish()
+        drawn = time.perf_counter()
+        raw = fbo.read(components=4, dtype="f4")
+        out = np.frombuffer(raw, np.float32).reshape(-1, 4)[:channels.count, :3].copy()
+        self.last_timings.update(draw=drawn - start, readback=time.perf_counter() - drawn)
+        for t in extra:
+            t.release()
+        return out
+
+    def bind(self, compiled: CompiledShader, channels: ChannelTextures,
+             params: Mapping[str, Any] | None = None,
+             light_bindings: Mapping[str, Any] | None = None,
+             light_link: np.ndarray | None = None,
+             resources: Mapping[str, np.ndarray] | None = None, *,
+             light_index: int = 0) -> list[Any]:
+        """Set ``compiled``'s uniforms and bind its textures for a draw over
+        ``channels`` (see `shade`); the caller draws into its own target.
+        Returns the temporary textures to release after the draw;
+        ``next_texture_unit`` is the first unit left free."""
         shader, program = compiled.shader, compiled.program
         params = params or {}
         light_bindings = light_bindings or {}
@@ -317,19 +348,8 @@ class GpuEvaluator:
             tex.use(unit)
             program[sname].value = unit
             unit += 1
-        tex, fbo = self._target(channels.width, channels.height)
-        fbo.use()
-        self.ctx.finish()
-        start = time.perf_counter()
-        compiled.vao.render(self._moderngl.TRIANGLES, vertices=3)
-        self.ctx.finish()
-        drawn = time.perf_counter()
-        raw = fbo.read(components=4, dtype="f4")
-        out = np.frombuffer(raw, np.float32).reshape(-1, 4)[:channels.count, :3].copy()
-        self.last_timings.update(draw=drawn - start, readback=time.perf_counter() - drawn)
-        for t in extra:
-            t.release()
-        return out
+        self.next_texture_unit = unit
+        return extra
 
     @staticmethod
     def _set(program: Any, name: str, t, value: Any) -> None:

@@ -489,3 +489,32 @@ _SAMPLERS = {"sphere": _sphere, "rect": _rect, "disk": _disk, "cylinder": _cylin
 
 __all__ = ["LightProgram", "lower_light", "uniform_name", "COMMON_INPUTS", "TYPE_INPUTS",
            "SHAPING_INPUTS"]
+
+
+def background_dynamic_program(light: LightProgram) -> ir.Program:
+    """A dome light's background program in the form of a dynamic surface
+    program, so the GLSL backend can shade background samples with it: the
+    view direction read from the channel ``global:I`` (the bake's background
+    block holds it) and the radiance as ``Ci``.  Its parameters are the
+    light's, bound as the shader's surface uniforms."""
+    if light.background is None:
+        raise ValueError(f"{light.path}: a {light.type} light has no background")
+    memo: dict[int, Expr] = {}
+
+    def channel_reads(expr: Expr) -> Expr:
+        if expr.id in memo:
+            return memo[expr.id]
+        if isinstance(expr, ir.Global):
+            out: Expr = ir.CacheRead(f"global:{expr.name}", expr.type)
+        elif isinstance(expr, ir.Call):
+            out = ir.Call(expr.op, tuple(channel_reads(a) for a in expr.args), expr.type)
+        else:
+            out = expr
+        memo[expr.id] = out
+        return out
+
+    bg = light.background
+    body = tuple(ir.SetOutput("Ci", s.value) if isinstance(s, ir.SetOutput) and s.name == "Cl"
+                 else s for s in ir.map_expressions(bg.body, channel_reads))
+    return ir.Program(bg.name, "surface", body, {"Ci": COLOR}, dict(bg.params), bg.source,
+                      bg.notes)
