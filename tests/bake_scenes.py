@@ -89,3 +89,22 @@ def oracle_shot(directory: Path, *, resolution=RESOLUTION) -> Path:
     add_light(stage, "dome", "/World/Lights/Sky", intensity=0.4, color=(0.5, 0.7, 1.0))
     stage.GetRootLayer().Save()
     return path
+
+
+def preview_shot(directory: Path, *, resolution=RESOLUTION) -> Path:
+    """The oracle shot with every UsdLux type lighting it: a disk, a
+    cylinder and a spot (a shaped sphere) join its sphere, rect, distant
+    and dome lights."""
+    from pxr import Usd
+
+    path = oracle_shot(directory, resolution=resolution)
+    stage = Usd.Stage.Open(str(path))
+    add_light(stage, "disk", "/World/Lights/Disk", translate=(0.5, -1.5, 2.0),
+              rotate_xyz=(-30.0, 0.0, 0.0), intensity=6.0, radius=0.4)
+    add_light(stage, "cylinder", "/World/Lights/Tube", translate=(-0.5, 1.5, 1.5),
+              intensity=3.0, length=1.2, radius=0.1)
+    add_light(stage, "sphere", "/World/Lights/Spot", translate=(0.0, 0.0, 3.5),
+              intensity=20.0, radius=0.1, shaping__cone__angle=25.0,
+              shaping__cone__softness=0.3)
+    stage.GetRootLayer().Save()
+    return path

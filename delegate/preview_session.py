@@ -1,0 +1,236 @@
+"""A preview session: one baked shot, its lights and editable parameters as
+USD attribute paths, driving the GPU preview graph (DESIGN.md 3.6-3.7).
+
+This is where a light edit enters the preview.  Follow one:
+
+1. a host calls ``session.set("/World/Lights/Key.inputs:intensity", 5.0)``
+   (a CLI ``--set``, a `Usd.Notice` turned into a call, a UI slider);
+2. `PreviewSession` finds the light that owns the attribute, rebuilds its
+   plain `Light` record with the new value, lowers it to its IR light
+   program (`specialize/light_shaders.py`) and generates its shader for
+   every block (`specialize/glsl_codegen.py`: the same GLSL the bake wrote,
+   with this light's uniforms);
+3. the new `PreviewLight` goes to `graph/preview_graph.py`, whose light
+   cache notices the changed hash and re-shades that light alone, level by
+   level, before the IFB is resolved into the image.
+
+Opening a session re-derives each material's compressed dynamic program
+from the stage and the bake's stored channel layout
+(`cache_compression.apply_compression`) and checks that the GLSL it
+generates is the GLSL the bake stored: a bake made by another compiler is
+refused, never shaded with mismatched channels.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from lightspeed.bake.deep_framebuffer import BACKGROUND
+from lightspeed.bake.scene import Light, Scene
+from lightspeed.bake.shot_bake import ShotBake
+from lightspeed.bake.shot_setup import lower_scene_materials, render_space_light
+from lightspeed.bake.specialization import file_stem, light_variant_key
+from lightspeed.graph.preview_graph import PreviewGraph, ProgressiveFrame
+from lightspeed.graph.preview_inputs import IndirectFramebufferData, PreviewLight, ShadingBlock
+from lightspeed.specialize.cache_compression import apply_compression
+from lightspeed.specialize.diagnostics import Diagnostics, LightspeedError
+from lightspeed.specialize.glsl_codegen import generate_shader
+from lightspeed.specialize.light_shaders import background_dynamic_program, lower_light
+from lightspeed.specialize.shading_points import ShadingServices
+from lightspeed.specialize.specializer import SpecializedProgram, specialize
+
+
+@dataclass
+class _MaterialState:
+    """A material block's compressed specialization and its editable
+    parameters: USD attribute path -> uniform name."""
+
+    material: str
+    specialized: SpecializedProgram
+    parameter_paths: dict[str, str]
+
+
+class PreviewSession:
+    """The interactive preview of one bake (paper chapter 5's loop).
+
+    Build it with `from_bake` (a scene and its bake in memory) or `open` (a
+    stage on disk and its bake layer).  Edit with `set` (any light input or
+    editable material parameter, by USD attribute path), `set_light_transform`,
+    `add_light` and `remove_light`; get images with `render` (progressive,
+    within a budget) or `render_level`."""
+
+    def __init__(self, scene: Scene, bake: ShotBake, *, ctx: Any = None,
+                 diagnostics: Diagnostics | None = None, resolve_mode: str = "gather"):
+        self.scene = scene
+        self.bake = bake
+        self.diagnostics = diagnostics if diagnostics is not None else Diagnostics()
+        self.services = ShadingServices(diagnostics=self.diagnostics)
+        self.origin = np.asarray(bake.render_origin, np.float64)
+        self.materials: dict[str, _MaterialState] = {}
+        blocks = [self._block(block) for block in bake.dfb.blocks]
+        self._background = next((b for b in bake.dfb.blocks if b.material == BACKGROUND), None)
+        self.scene_lights: dict[str, tuple[int, Light]] = {
+            light.path: (i, light) for i, light in enumerate(scene.lights)}
+        self._verified: set[tuple[str, str]] = set()
+        self._shaders: dict[tuple, Any] = {}  # (block, light structure) -> GlslShader
+        lights = [self._preview_light(light, i) for i, light in enumerate(scene.lights)]
+        ifb = bake.ifb
+        data = IndirectFramebufferData(bake.width, bake.height, ifb.offsets, ifb.sample,
+                                       ifb.weight, ifb.alpha, bake.dfb.sample_count)
+        self.graph = PreviewGraph(data, blocks, lights, bake.exposure_scale, ctx=ctx,
+                                  resolve_mode=resolve_mode, description=bake.graph)
+
+    @classmethod
+    def from_bake(cls, scene: Scene, bake: ShotBake, **kwargs) -> "PreviewSession":
+        return cls(scene, bake, **kwargs)
+
+    # ------------------------------------------------------------ set-up
+    def _block(self, block) -> ShadingBlock:
+        if block.material == BACKGROUND:
+            return ShadingBlock(BACKGROUND, block.samples, block.floats, block.ints, None,
+                                {}, is_background=True)
+        programs = self._lowered().get(block.material)
+        if programs is None:
+            raise LightspeedError(f"{self.bake.stage_path}: the bake shades material "
+                                  f"{block.material}, which the stage no longer uses; re-bake")
+        try:
+            specialized = apply_compression(
+                specialize(programs.surface, self.bake.settings.editable,
+                           diagnostics=self.diagnostics), block.layout)
+        except ValueError as exc:
+            raise LightspeedError(f"{exc}; re-bake") from None
+        stem = file_stem(block.material)
+        ambient = generate_shader(specialized.dynamic, None, specialized.layout,
+                                  name=f"{stem}_ambient", services=self.services)
+        self._check_source(block.material, "ambient", ambient.source)
+        paths = {path: uniform for path, (uniform, _t) in specialized.parameters.items()}
+        self.materials[block.material] = _MaterialState(block.material, specialized, paths)
+        defaults = {uniform: specialized.dynamic.params[uniform].default
+                    for uniform in paths.values()}
+        return ShadingBlock(block.material, block.samples, block.floats, block.ints, ambient,
+                            defaults)
+
+    def _lowered(self) -> dict:
+        if not hasattr(self, "_lowered_materials"):
+            lowered = lower_scene_materials(self.scene, self.diagnostics)
+            self._lowered_materials = {p.path: p for p in lowered.values()}
+        return self._lowered_materials
+
+    def _check_source(self, material: str, variant: str, source: str) -> None:
+        stored = self.bake.shaders.get(material)
+        if stored is None or variant not in stored.glsl:
+            return  # a light variant the bake did not see (an added light)
+        if stored.glsl[variant] != source:
+            raise LightspeedError(
+                f"{self.bake.stage_path}: the stored GLSL of {material} ({variant}) is not what "
+                "this version generates for the baked channel layout; re-bake")
+
+    def _preview_light(self, light: Light, index: int) -> PreviewLight:
+        """A light's state for the graph: lowered, in render space, with its
+        shader for every block."""
+        program = lower_light(light, self.bake.settings.light_samples, self.diagnostics)
+        key = light_variant_key(light, program)
+        # Numbers and flags are uniforms; only the variant (the program's
+        # structure) and the files and tokens a shader compiles in change
+        # its source, so most edits reuse the generated shaders.
+        structure = (key, tuple(sorted((n, v) for n, v in light.params.items()
+                                       if isinstance(v, str))))
+        shaders = {}
+        for material, state in self.materials.items():
+            shader = self._shaders.get((material, structure))
+            if shader is None:
+                sp = state.specialized
+                shader = generate_shader(sp.dynamic, program, sp.layout,
+                                         name=f"{file_stem(material)}_{key}",
+                                         services=self.services)
+                self._shaders[(material, structure)] = shader
+            if (material, key) not in self._verified:
+                self._check_source(material, key, shader.source)
+                self._verified.add((material, key))
+            shaders[material] = shader
+        bindings = render_space_light(program, self.origin)
+        background_bindings = None
+        if program.background is not None and self._background is not None:
+            shader = self._shaders.get((BACKGROUND, structure))
+            if shader is None:
+                shader = self._shaders[(BACKGROUND, structure)] = generate_shader(
+                    background_dynamic_program(program), None, self._background.layout,
+                    name=f"background_{key}", services=self.services)
+            shaders[BACKGROUND] = shader
+            background_bindings = bindings
+        link = np.asarray(light.light_link, bool)
+        return PreviewLight(light.path, index, bindings, None if link.all() else link, shaders,
+                            background_bindings)
+
+    # ------------------------------------------------------------- edits
+    def set(self, attribute_path: str, value: Any) -> str:
+        """Set a light input or an editable material parameter by its USD
+        attribute path; returns what it was ("light" or "material")."""
+        for path, (index, light) in self.scene_lights.items():
+            for name, attr in light.param_paths.items():
+                if attr == attribute_path:
+                    self._replace_light(replace(light, params={**light.params, name: value}),
+                                        index)
+                    return "light"
+        for material, state in self.materials.items():
+            uniform = state.parameter_paths.get(attribute_path)
+            if uniform is not None:
+                self.graph.set_material_parameters(material, {uniform: value})
+                return "material"
+        raise LightspeedError(f"{attribute_path}: not an input of a light on the stage nor an "
+                              "editable material parameter of this bake (editable: "
+                              f"{', '.join(sorted(self.editable_paths())) or 'none'})")
+
+    def editable_paths(self) -> set[str]:
+        paths = {p for s in self.materials.values() for p in s.parameter_paths}
+        return paths
+
+    def set_light_transform(self, path: str, light_to_world: np.ndarray) -> None:
+        index, light = self._light(path)
+        self._replace_light(replace(light, transform=np.asarray(light_to_world, np.float64)),
+                            index)
+
+    def add_light(self, light: Light) -> None:
+        if light.path in self.scene_lights:
+            raise LightspeedError(f"{light.path}: the preview already has this light")
+        index = max((i for i, _ in self.scene_lights.values()), default=-1) + 1
+        self._replace_light(light, index)
+
+    def remove_light(self, path: str) -> None:
+        self._light(path)
+        del self.scene_lights[path]
+        self.graph.remove_light(path)
+
+    def _light(self, path: str) -> tuple[int, Light]:
+        if path not in self.scene_lights:
+            raise LightspeedError(f"{path}: no light of that path in the preview")
+        return self.scene_lights[path]
+
+    def _replace_light(self, light: Light, index: int) -> None:
+        preview = self._preview_light(light, index)
+        self.scene_lights[light.path] = (index, light)
+        self.graph.set_light(preview)
+
+    # ------------------------------------------------------------ images
+    def render(self, budget_ms: float | None = None) -> ProgressiveFrame:
+        return self.graph.render(budget_ms)
+
+    def render_level(self, level: str) -> np.ndarray:
+        return self.graph.render_level(level)
+
+    def release(self) -> None:
+        self.graph.release()
+
+    def __enter__(self) -> "PreviewSession":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def default_layer_path(stage_path: str) -> str:
+    stem, _ = os.path.splitext(os.path.abspath(stage_path))
+    return f"{stem}.lightspeed.usda"

@@ -1,0 +1,307 @@
+"""The building blocks of the preview's computation graph (paper 6.3).
+
+Lightspeed's runtime is a graph of GPU passes: nodes with typed ports whose
+edges carry textures, buffers and uniforms.  Each node here is one kind of
+pass; `preview_graph.PreviewGraph` instantiates them for a bake's graph
+description and decides, by parameter hashes, which ones re-run.
+
+* `ShadeNode` - one block's dynamic shader (the light-independent term, or
+  one light variant): shades a refinement level's samples of the block into
+  a radiance texture, adding to (or subtracting from) what is there;
+* `SumNode` - adds radiance textures (the light cache's base and the lights
+  being edited);
+* `ResolveNode` - the IFB as a gather: per pixel, the weighted sum of its
+  entries' radiance (or the scatter alternative, kept for the benchmark);
+  it applies the camera exposure and writes the coverage as alpha.
+
+Every node counts its executions (`runs`), which is how tests prove that an
+edit re-ran only what it had to.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from lightspeed.specialize.glsl_codegen import VERTEX_SHADER, GlslShader
+from lightspeed.specialize.gpu_evaluator import ChannelTextures, CompiledShader, GpuEvaluator
+
+TEXTURE, BUFFER, UNIFORMS = "texture", "buffer", "uniforms"
+RADIANCE_WIDTH = 1024  # texels per row of a level's radiance textures
+DATA_WIDTH = 4096  # texels per row of the IFB's entry textures
+
+
+@dataclass(frozen=True)
+class Port:
+    """A typed input or output of a node."""
+
+    name: str
+    kind: str  # TEXTURE, BUFFER or UNIFORMS
+
+
+class GraphNode:
+    """A pass of the graph: declared ports, a run counter."""
+
+    inputs: tuple[Port, ...] = ()
+    outputs: tuple[Port, ...] = ()
+
+    def __init__(self, name: str):
+        self.name = name
+        self.runs = 0
+
+
+def data_texture(ctx: Any, values: np.ndarray, dtype: str, width: int = DATA_WIDTH) -> Any:
+    """A 1-D array as a one-channel 2-D texture ``width`` texels wide (value
+    i at texel (i % width, i // width)); at least one texel."""
+    import moderngl
+
+    values = np.asarray(values).reshape(-1)
+    w = max(1, min(width, len(values)))
+    h = max(1, -(-len(values) // w))
+    padded = np.zeros(w * h, {"u4": np.uint32, "f4": np.float32}[dtype])
+    padded[:len(values)] = values
+    tex = ctx.texture((w, h), 1, padded.tobytes(), dtype=dtype)
+    tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+    return tex
+
+
+class ShadeNode(GraphNode):
+    """One block's shader for one kind of light (or none): paper 3.2's
+    dynamic program, run per shading sample over the deep framebuffer.
+
+    It shades the samples a refinement level lists for the block (the
+    shader's sample-list mode: fragment j shades block row list[j]) into the
+    rows ``row0 ..`` of a radiance texture, with additive blending, so a
+    light's contribution lands on top of what the target already holds;
+    ``subtract`` takes a contribution away again (the light cache, 5.3)."""
+
+    inputs = (Port("channels", TEXTURE), Port("sample_list", TEXTURE),
+              Port("parameters", UNIFORMS), Port("light", UNIFORMS))
+    outputs = (Port("radiance", TEXTURE),)
+
+    def __init__(self, name: str, gpu: GpuEvaluator, compiled: CompiledShader):
+        super().__init__(name)
+        self.gpu = gpu
+        self.compiled = compiled
+
+    def run(self, channels: ChannelTextures, sample_list: Any, row0: int, count: int,
+            target: Any, *, params: dict | None = None, light_bindings: dict | None = None,
+            light_link: np.ndarray | None = None, light_index: int = 0,
+            subtract: bool = False) -> None:
+        import moderngl
+
+        if count == 0:
+            return
+        ctx = self.gpu.ctx
+        program = self.compiled.program
+        extra = self.gpu.bind(self.compiled, channels, params, light_bindings, light_link,
+                              light_index=light_index)
+        unit = self.gpu.next_texture_unit
+        if "u_sample_list" in program:  # a shader reading no channel has none
+            sample_list.use(unit)
+            program["u_sample_list"].value = unit
+        for name, value in (("u_row0", row0), ("u_channel_width", channels.width),
+                            ("u_width", RADIANCE_WIDTH), ("u_count", count)):
+            if name in program:
+                program[name].value = int(value)
+        rows = -(-count // RADIANCE_WIDTH)
+        target.use()
+        target.viewport = (0, row0, RADIANCE_WIDTH, rows)
+        ctx.enable(moderngl.BLEND)
+        ctx.blend_func = moderngl.ONE, moderngl.ONE
+        ctx.blend_equation = moderngl.FUNC_REVERSE_SUBTRACT if subtract else moderngl.FUNC_ADD
+        self.compiled.vao.render(moderngl.TRIANGLES, vertices=3)
+        ctx.blend_equation = moderngl.FUNC_ADD
+        ctx.disable(moderngl.BLEND)
+        for tex in extra:
+            tex.release()
+        self.runs += 1
+
+
+_SUM_SHADER = """#version 430 core
+uniform sampler2D u_radiance;
+layout(location = 0) out vec4 ls_color;
+void main() { ls_color = texelFetch(u_radiance, ivec2(gl_FragCoord.xy), 0); }
+"""
+
+
+class SumNode(GraphNode):
+    """Adds one radiance texture onto another (same size): the light cache's
+    base plus each light being edited."""
+
+    inputs = (Port("radiance", TEXTURE),)
+    outputs = (Port("sum", TEXTURE),)
+
+    def __init__(self, name: str, ctx: Any):
+        super().__init__(name)
+        self.ctx = ctx
+        self.program = ctx.program(vertex_shader=VERTEX_SHADER, fragment_shader=_SUM_SHADER)
+        self.vao = ctx.vertex_array(self.program, [])
+
+    def run(self, source: Any, target: Any) -> None:
+        import moderngl
+
+        source.use(0)
+        self.program["u_radiance"].value = 0
+        target.use()
+        target.viewport = (0, 0) + tuple(target.size)
+        self.ctx.enable(moderngl.BLEND)
+        self.ctx.blend_func = moderngl.ONE, moderngl.ONE
+        self.ctx.blend_equation = moderngl.FUNC_ADD
+        self.vao.render(moderngl.TRIANGLES, vertices=3)
+        self.ctx.disable(moderngl.BLEND)
+        self.runs += 1
+
+    def release(self) -> None:
+        self.vao.release()
+        self.program.release()
+
+
+_GATHER_SHADER = """#version 430 core
+// Resolve by gather: pixel p = y * u_image_width + x sums its CSR entries.
+uniform usampler2D u_offsets;    // pixels + 1 entry offsets
+uniform usampler2D u_positions;  // per entry: texel of its sample in u_radiance
+uniform sampler2D u_weights;     // per entry: weight
+uniform sampler2D u_radiance;    // the level's summed radiance, RADIANCE_WIDTH per row
+uniform sampler2D u_alpha;       // the static coverage
+uniform int u_image_width;
+uniform float u_exposure;
+layout(location = 0) out vec4 ls_color;
+const int DATA_W = %(data)d;
+const int RAD_W = %(radiance)d;
+uint ls_u(usampler2D t, int i) { return texelFetch(t, ivec2(i %% DATA_W, i / DATA_W), 0).r; }
+void main() {
+    ivec2 px = ivec2(gl_FragCoord.xy);
+    int p = px.y * u_image_width + px.x;
+    int begin = int(ls_u(u_offsets, p));
+    int end = int(ls_u(u_offsets, p + 1));
+    vec3 sum = vec3(0.0);
+    for (int e = begin; e < end; ++e) {
+        int pos = int(ls_u(u_positions, e));
+        float w = texelFetch(u_weights, ivec2(e %% DATA_W, e / DATA_W), 0).r;
+        sum += w * texelFetch(u_radiance, ivec2(pos %% RAD_W, pos / RAD_W), 0).rgb;
+    }
+    ls_color = vec4(sum * u_exposure, texelFetch(u_alpha, px, 0).r);
+}
+""" % {"data": DATA_WIDTH, "radiance": RADIANCE_WIDTH}
+
+_SCATTER_VERTEX = """#version 430 core
+// Resolve by scatter: entry e is a point on its pixel carrying w * radiance.
+uniform usampler2D u_pixels;     // per entry: its pixel
+uniform usampler2D u_positions;
+uniform sampler2D u_weights;
+uniform sampler2D u_radiance;
+uniform ivec2 u_image_size;
+uniform float u_exposure;
+out vec3 v_color;
+const int DATA_W = %(data)d;
+const int RAD_W = %(radiance)d;
+void main() {
+    int e = gl_VertexID;
+    ivec2 at = ivec2(e %% DATA_W, e / DATA_W);
+    int p = int(texelFetch(u_pixels, at, 0).r);
+    int pos = int(texelFetch(u_positions, at, 0).r);
+    float w = texelFetch(u_weights, at, 0).r;
+    v_color = w * u_exposure * texelFetch(u_radiance, ivec2(pos %% RAD_W, pos / RAD_W), 0).rgb;
+    vec2 centre = (vec2(p %% u_image_size.x, p / u_image_size.x) + 0.5) / vec2(u_image_size);
+    gl_Position = vec4(centre * 2.0 - 1.0, 0.0, 1.0);
+    gl_PointSize = 1.0;
+}
+""" % {"data": DATA_WIDTH, "radiance": RADIANCE_WIDTH}
+
+_SCATTER_FRAGMENT = """#version 430 core
+in vec3 v_color;
+layout(location = 0) out vec4 ls_color;
+void main() { ls_color = vec4(v_color, 0.0); }
+"""
+
+
+class ResolveNode(GraphNode):
+    """The indirect framebuffer of one refinement level, resolved on the GPU
+    (paper 4: the image is a fixed linear function of the shading samples'
+    colours).  ``positions`` are the entries' samples as texels of the
+    level's radiance texture.  Gather (one fragment per pixel looping over
+    its entries) is the runtime's choice; scatter (one blended point per
+    entry) is kept to measure against it, and gives the same image."""
+
+    inputs = (Port("radiance", TEXTURE), Port("entries", BUFFER), Port("exposure", UNIFORMS))
+    outputs = (Port("image", TEXTURE),)
+
+    def __init__(self, name: str, ctx: Any, width: int, height: int, offsets: np.ndarray,
+                 positions: np.ndarray, weights: np.ndarray, alpha: np.ndarray,
+                 mode: str = "gather"):
+        super().__init__(name)
+        if mode not in ("gather", "scatter"):
+            raise ValueError(f"resolve mode {mode!r}: expected 'gather' or 'scatter'")
+        self.ctx, self.width, self.height, self.mode = ctx, width, height, mode
+        self.entry_count = int(offsets[-1])
+        self.textures = {
+            "u_positions": data_texture(ctx, positions, "u4"),
+            "u_weights": data_texture(ctx, weights, "f4"),
+        }
+        if mode == "gather":
+            self.textures["u_offsets"] = data_texture(ctx, offsets, "u4")
+            alpha_tex = ctx.texture((width, height), 1, np.ascontiguousarray(
+                alpha, np.float32).tobytes(), dtype="f4")
+            self.textures["u_alpha"] = alpha_tex
+            self.program = ctx.program(vertex_shader=VERTEX_SHADER,
+                                       fragment_shader=_GATHER_SHADER)
+        else:
+            pixel = np.repeat(np.arange(width * height, dtype=np.uint32), np.diff(offsets))
+            self.textures["u_pixels"] = data_texture(ctx, pixel, "u4")
+            self.program = ctx.program(vertex_shader=_SCATTER_VERTEX,
+                                       fragment_shader=_SCATTER_FRAGMENT)
+            self.alpha = np.ascontiguousarray(alpha, np.float32)
+        self.vao = ctx.vertex_array(self.program, [])
+        self.image = ctx.texture((width, height), 4, dtype="f4")
+        self.fbo = ctx.framebuffer(color_attachments=[self.image])
+
+    def run(self, radiance: Any, exposure: float) -> None:
+        import moderngl
+
+        program = self.program
+        unit = 0
+        for name, tex in list(self.textures.items()) + [("u_radiance", radiance)]:
+            if name in program:
+                tex.use(unit)
+                program[name].value = unit
+                unit += 1
+        if "u_exposure" in program:
+            program["u_exposure"].value = float(exposure)
+        self.fbo.use()
+        self.fbo.viewport = (0, 0, self.width, self.height)
+        if self.mode == "gather":
+            program["u_image_width"].value = self.width
+            self.vao.render(moderngl.TRIANGLES, vertices=3)
+        else:
+            program["u_image_size"].value = (self.width, self.height)
+            self.fbo.clear(0.0, 0.0, 0.0, 0.0)
+            self.ctx.enable(moderngl.BLEND)
+            self.ctx.blend_func = moderngl.ONE, moderngl.ONE
+            self.ctx.blend_equation = moderngl.FUNC_ADD
+            if self.entry_count:
+                self.vao.render(moderngl.POINTS, vertices=self.entry_count)
+            self.ctx.disable(moderngl.BLEND)
+        self.runs += 1
+
+    def read(self) -> np.ndarray:
+        """The resolved image, (height, width, 4) float32, row 0 on top."""
+        raw = self.fbo.read(components=4, dtype="f4")
+        image = np.frombuffer(raw, np.float32).reshape(self.height, self.width, 4).copy()
+        if self.mode == "scatter":
+            image[..., 3] = self.alpha
+        return image
+
+    def release(self) -> None:
+        for tex in self.textures.values():
+            tex.release()
+        self.fbo.release()
+        self.image.release()
+        self.vao.release()
+        self.program.release()
+
+
+def compile_sample_list(gpu: GpuEvaluator, shader: GlslShader) -> CompiledShader:
+    """``shader`` compiled for drawing refinement-level sample lists."""
+    return gpu.compile(shader, sample_list=True)

@@ -1,0 +1,429 @@
+"""The preview runtime: a bake's computation graph on moderngl (paper 5-6).
+
+Read this after `preview_inputs.py` (what comes in) and `nodes.py` (the
+passes).  `PreviewGraph` owns the GL resources of one bake:
+
+* per deep-framebuffer block, its channel textures (uploaded once) and a
+  `ShadeNode` per distinct shader (the light-independent term, each light
+  variant; lights of a variant share one compiled program);
+* per refinement level (`refinement.py`), the level's sample lists - each
+  block's samples that the level's entries reference, packed row-aligned
+  into the level's radiance textures - its `ResolveNode`, and its
+  `LevelCache`, the light cache of paper 5.3.
+
+A host sets state - `set_light`, `remove_light`, `set_material_parameters` -
+and asks for images: `render_level(name)` brings one level up to date and
+resolves it, `render(budget_ms)` refines progressively, coarse first, and
+returns the best image so far with ``converged``.  What re-runs is decided
+by content hashes: a level re-shades a light only when that light's hash
+changed since the level last shaded it, and a block only when its editable
+parameters did.
+"""
+from __future__ import annotations
+
+import functools
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from lightspeed.specialize.gpu_evaluator import ChannelTextures, GpuEvaluator
+
+from .gl_context import headless_context, renderer_name
+from .nodes import RADIANCE_WIDTH, ResolveNode, ShadeNode, SumNode, compile_sample_list, \
+    data_texture
+from .preview_inputs import IndirectFramebufferData, PreviewLight, ShadingBlock, shader_digest
+from .refinement import LEVELS, RefinementLevel, build_levels
+
+# Lights edited recently keep their own radiance texture; beyond this many
+# the least recently edited one is folded into the cache's base.
+MAX_ACTIVE_LIGHTS = 4
+# Taking a light out of the base subtracts its contribution; after this
+# many subtractions the base is rebuilt so float32 rounding cannot pile up.
+MAX_SUBTRACTIONS = 16
+
+
+def _in_context(method):
+    """Run a `PreviewGraph` method with its GL context current: a process
+    may hold several contexts (sessions, a host's), and GL calls go to
+    whichever is current."""
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        with self.ctx:
+            return method(self, *args, **kwargs)
+    return wrapper
+
+
+@dataclass
+class ProgressiveFrame:
+    """The best image so far: (height, width, 4) scene-linear RGBA with the
+    camera exposure applied, the level it is from, and whether it is final."""
+
+    image: np.ndarray
+    level: str
+    converged: bool
+    seconds: dict[str, float] = field(default_factory=dict)  # per level refreshed
+
+
+@dataclass
+class _ActiveLight:
+    texture: Any
+    fbo: Any
+    hash: str
+    light: PreviewLight
+
+
+class LevelCache:
+    """The light cache of one refinement level (paper 5.3).
+
+    ``base`` holds the summed radiance of the light-independent terms and of
+    every light not being edited, with the hash each was shaded with; each
+    light being edited has its own texture.  Editing a light that is in the
+    base moves it out (its old contribution is subtracted, blending in
+    reverse) and from then on re-shades that light alone; the level's image
+    is base + the edited lights, summed then resolved."""
+
+    def __init__(self, ctx: Any, texels: int):
+        self.ctx = ctx
+        self.size = (RADIANCE_WIDTH, max(1, -(-texels // RADIANCE_WIDTH)))
+        self.base, self.base_fbo = self._target()
+        self.total, self.total_fbo = self._target()
+        self.base_members: dict[str, str] = {}
+        self.base_states: dict[str, PreviewLight] = {}
+        self.material_hashes: dict[int, str] = {}
+        self.active: OrderedDict[str, _ActiveLight] = OrderedDict()
+        self.subtractions = 0
+        self.initialized = False
+
+    def _target(self) -> tuple[Any, Any]:
+        tex = self.ctx.texture(self.size, 4, dtype="f4")
+        fbo = self.ctx.framebuffer(color_attachments=[tex])
+        fbo.clear(0.0, 0.0, 0.0, 0.0)
+        return tex, fbo
+
+    def new_active(self, light: PreviewLight) -> _ActiveLight:
+        tex, fbo = self._target()
+        entry = _ActiveLight(tex, fbo, light.content_hash, light)
+        self.active[light.path] = entry
+        return entry
+
+    def drop_active(self, path: str) -> None:
+        entry = self.active.pop(path)
+        entry.fbo.release()
+        entry.texture.release()
+
+    def release(self) -> None:
+        for path in list(self.active):
+            self.drop_active(path)
+        for obj in (self.base_fbo, self.base, self.total_fbo, self.total):
+            obj.release()
+
+
+@dataclass
+class _Level:
+    level: RefinementLevel
+    rows: list[tuple[int, int, Any]]  # per block: (row0, count, sample-list texture)
+    resolve: ResolveNode
+    cache: LevelCache
+    version: int = -1
+    image: np.ndarray | None = None
+
+
+class PreviewGraph:
+    """The runtime of one bake's preview graph; see the module docstring.
+
+    ``blocks`` are the deep framebuffer's blocks (their ``samples`` the
+    global shading-sample ids the IFB's entries use), ``lights`` the lights'
+    current state.  ``ctx``: a moderngl context to attach to (a host's);
+    by default a headless EGL one is created and owned."""
+
+    def __init__(self, ifb: IndirectFramebufferData, blocks: list[ShadingBlock],
+                 lights: list[PreviewLight], exposure: float = 1.0, *, ctx: Any = None,
+                 resolve_mode: str = "gather", description: dict | None = None):
+        self._owns_ctx = ctx is None
+        self.ctx = ctx if ctx is not None else headless_context()
+        with self.ctx:
+            self._build(ifb, blocks, lights, exposure, resolve_mode, description)
+
+    def _build(self, ifb, blocks, lights, exposure, resolve_mode, description) -> None:
+        self.renderer = renderer_name(self.ctx)
+        self.gpu = GpuEvaluator(self.ctx)
+        self.ifb = ifb
+        self.blocks = list(blocks)
+        self.exposure = float(exposure)
+        self.description = description or {}
+        self.lights: dict[str, PreviewLight] = {light.path: light for light in lights}
+        self._version = 0
+        self.shade_nodes: dict[str, ShadeNode] = {}
+        self.sum_node = SumNode("sum", self.ctx)
+        self.reshaded: list[tuple[str, str, str]] = []  # (level, block, light or ambient)
+        clock = time.perf_counter()
+        self.channels: list[ChannelTextures] = [
+            self.gpu.upload(b.floats, b.ints, b.rows) for b in self.blocks]
+        block_of = np.full(ifb.sample_count, -1, np.int64)
+        row_of = np.zeros(ifb.sample_count, np.int64)
+        for i, b in enumerate(self.blocks):
+            block_of[b.samples] = i
+            row_of[b.samples] = np.arange(b.rows)
+        levels = build_levels(ifb.offsets, ifb.sample, ifb.weight, ifb.width, ifb.height)
+        self.levels = {name: self._level(levels[name], block_of, row_of, resolve_mode)
+                       for name in LEVELS}
+        for shader in self._all_shaders():
+            self._node(shader)
+        self.setup_seconds = time.perf_counter() - clock
+
+    # ------------------------------------------------------------ set-up
+    def _level(self, level: RefinementLevel, block_of: np.ndarray, row_of: np.ndarray,
+               resolve_mode: str) -> _Level:
+        """Pack the level's samples block by block, each block starting on a
+        new row of the radiance textures, and point its entries at them."""
+        if np.any(block_of[level.samples] < 0):
+            raise ValueError("the IFB references shading samples no deep-framebuffer block holds")
+        position = np.zeros(self.ifb.sample_count, np.int64)
+        rows, row0 = [], 0
+        for i in range(len(self.blocks)):
+            mine = level.samples[block_of[level.samples] == i]
+            position[mine] = row0 * RADIANCE_WIDTH + np.arange(len(mine))
+            rows.append((row0, len(mine), data_texture(self.ctx, row_of[mine], "u4",
+                                                       RADIANCE_WIDTH)))
+            row0 += -(-len(mine) // RADIANCE_WIDTH)
+        resolve = ResolveNode(f"resolve:{level.name}", self.ctx, self.ifb.width, self.ifb.height,
+                              level.offsets, position[level.sample], level.weight,
+                              self.ifb.alpha, resolve_mode)
+        return _Level(level, rows, resolve, LevelCache(self.ctx, row0 * RADIANCE_WIDTH))
+
+    def _all_shaders(self):
+        for block in self.blocks:
+            if block.ambient is not None:
+                yield block.ambient
+        for light in self.lights.values():
+            yield from light.shaders.values()
+
+    def _node(self, shader) -> ShadeNode:
+        """The shade node for a shader: one compiled program per source and
+        resource set, shared by every light that uses it."""
+        key = shader_digest(shader)
+        node = self.shade_nodes.get(key)
+        if node is None:
+            compiled = compile_sample_list(self.gpu, shader)
+            node = self.shade_nodes[key] = ShadeNode(shader.name, self.gpu, compiled)
+        return node
+
+    # ------------------------------------------------------------- state
+    @_in_context
+    def set_light(self, light: PreviewLight) -> None:
+        """Add a light or replace its state (an edit)."""
+        for shader in light.shaders.values():
+            self._node(shader)
+        self.lights[light.path] = light
+        self._version += 1
+
+    def remove_light(self, path: str) -> None:
+        if path not in self.lights:
+            raise KeyError(f"{path}: no such light in the preview")
+        del self.lights[path]
+        self._version += 1
+
+    def set_material_parameters(self, material: str, values: dict[str, Any]) -> None:
+        """New values for a material's editable parameters (by uniform name)."""
+        matches = [b for b in self.blocks if b.material == material]
+        if not matches:
+            raise KeyError(f"{material}: no such material in the bake")
+        for block in matches:
+            unknown = set(values) - set(block.parameters)
+            if unknown:
+                raise KeyError(f"{material}: {sorted(unknown)} are not editable parameters")
+            block.parameters = {**block.parameters, **values}
+        self._version += 1
+
+    def set_exposure(self, exposure: float) -> None:
+        self.exposure = float(exposure)
+        self._version += 1
+
+    # ------------------------------------------------------------ render
+    @_in_context
+    def render_level(self, name: str) -> np.ndarray:
+        """Level ``name`` brought up to date and resolved: (h, w, 4)."""
+        lv = self.levels[name]
+        if lv.version != self._version or lv.image is None:
+            self._refresh(name, lv)
+            lv.resolve.run(lv.cache.total, self.exposure)
+            lv.image = lv.resolve.read()
+            lv.version = self._version
+        return lv.image
+
+    @_in_context
+    def render(self, budget_ms: float | None = None) -> ProgressiveFrame:
+        """Refine progressively within ``budget_ms`` (None: to the end): the
+        levels not yet current are brought up to date coarse first; at
+        least one level is done per call."""
+        start = time.perf_counter()
+        seconds: dict[str, float] = {}
+        best = None
+        for name in LEVELS:
+            lv = self.levels[name]
+            if lv.version == self._version and lv.image is not None:
+                best = name
+                continue
+            if seconds and budget_ms is not None and \
+                    (time.perf_counter() - start) * 1000.0 >= budget_ms:
+                break
+            clock = time.perf_counter()
+            self.render_level(name)
+            self.ctx.finish()
+            seconds[name] = time.perf_counter() - clock
+            best = name
+        return ProgressiveFrame(self.levels[best].image, best, best == LEVELS[-1], seconds)
+
+    @_in_context
+    def render_uncached(self, name: str) -> np.ndarray:
+        """Level ``name`` shaded from nothing - every light and every
+        light-independent term into a fresh cache - then resolved: what the
+        light cache must always agree with."""
+        lv = self.levels[name]
+        fresh = _Level(lv.level, lv.rows, lv.resolve,
+                       LevelCache(self.ctx, lv.cache.size[0] * lv.cache.size[1]))
+        try:
+            self._refresh(name, fresh)
+            lv.resolve.run(fresh.cache.total, self.exposure)
+            lv.version = -1  # the resolve's image is not the cached level's now
+            return lv.resolve.read()
+        finally:
+            fresh.cache.release()
+
+    # ------------------------------------------------------- light cache
+    def _refresh(self, name: str, lv: _Level) -> None:
+        cache = lv.cache
+        hashes = {i: b.parameter_hash() for i, b in enumerate(self.blocks)}
+        if not cache.initialized:
+            self._rebuild_base(name, lv, hashes)
+        else:
+            dirty = [i for i, h in hashes.items() if cache.material_hashes.get(i) != h]
+            for i in dirty:
+                self._reshade_block(name, lv, i)
+                cache.material_hashes[i] = hashes[i]
+            self._refresh_lights(name, lv)
+            if cache.subtractions > MAX_SUBTRACTIONS:
+                self._rebuild_base(name, lv, hashes)
+        cache.total_fbo.clear(0.0, 0.0, 0.0, 0.0)
+        self.sum_node.run(cache.base, cache.total_fbo)
+        for entry in cache.active.values():
+            self.sum_node.run(entry.texture, cache.total_fbo)
+
+    def _rebuild_base(self, name: str, lv: _Level, hashes: dict[int, str]) -> None:
+        cache = lv.cache
+        cache.base_fbo.clear(0.0, 0.0, 0.0, 0.0)
+        for i in range(len(self.blocks)):
+            self._shade_ambient(name, lv, i, cache.base_fbo)
+        if not cache.initialized:
+            cache.base_members = {p: li.content_hash for p, li in self.lights.items()}
+            cache.base_states = dict(self.lights)
+            cache.initialized = True
+        for light in cache.base_states.values():
+            self._shade_light(name, lv, light, cache.base_fbo)
+        cache.material_hashes = dict(hashes)
+        cache.subtractions = 0
+
+    def _refresh_lights(self, name: str, lv: _Level) -> None:
+        cache = lv.cache
+        for path in list(cache.base_members):
+            light = self.lights.get(path)
+            if light is not None and light.content_hash == cache.base_members[path]:
+                continue
+            # Out of the base: subtract what it added there.
+            self._shade_light(name, lv, cache.base_states.pop(path), cache.base_fbo,
+                              subtract=True)
+            del cache.base_members[path]
+            cache.subtractions += 1
+            if light is not None:
+                self._shade_light(name, lv, light, cache.new_active(light).fbo)
+        for path in list(cache.active):
+            entry = cache.active[path]
+            light = self.lights.get(path)
+            if light is None:
+                cache.drop_active(path)
+            elif light.content_hash != entry.hash:
+                entry.fbo.clear(0.0, 0.0, 0.0, 0.0)
+                self._shade_light(name, lv, light, entry.fbo)
+                entry.hash, entry.light = light.content_hash, light
+                cache.active.move_to_end(path)
+        for path, light in self.lights.items():
+            if path not in cache.base_members and path not in cache.active:
+                self._shade_light(name, lv, light, cache.new_active(light).fbo)
+        while len(cache.active) > MAX_ACTIVE_LIGHTS:
+            path, entry = next(iter(cache.active.items()))
+            self.sum_node.run(entry.texture, cache.base_fbo)
+            cache.base_members[path] = entry.hash
+            cache.base_states[path] = entry.light
+            cache.drop_active(path)
+
+    def _reshade_block(self, name: str, lv: _Level, i: int) -> None:
+        """A material's editable parameters changed: its rows of every
+        texture of the cache are shaded again, with every light."""
+        cache = lv.cache
+        row0, count, _ = lv.rows[i]
+        if count == 0:
+            return
+        rect = (0, row0, RADIANCE_WIDTH, -(-count // RADIANCE_WIDTH))
+        cache.base_fbo.clear(0.0, 0.0, 0.0, 0.0, viewport=rect)
+        self._shade_ambient(name, lv, i, cache.base_fbo)
+        for light in cache.base_states.values():
+            self._shade_block_light(name, lv, i, light, cache.base_fbo)
+        for entry in cache.active.values():
+            entry.fbo.clear(0.0, 0.0, 0.0, 0.0, viewport=rect)
+            self._shade_block_light(name, lv, i, entry.light, entry.fbo)
+
+    def _shade_ambient(self, name: str, lv: _Level, i: int, target: Any) -> None:
+        block = self.blocks[i]
+        row0, count, sample_list = lv.rows[i]
+        if block.ambient is None or count == 0:
+            return
+        self._node(block.ambient).run(self.channels[i], sample_list, row0, count, target,
+                                      params=block.parameters)
+        self.reshaded.append((name, block.material, "ambient"))
+
+    def _shade_light(self, name: str, lv: _Level, light: PreviewLight, target: Any,
+                     subtract: bool = False) -> None:
+        for i in range(len(self.blocks)):
+            self._shade_block_light(name, lv, i, light, target, subtract)
+
+    def _shade_block_light(self, name: str, lv: _Level, i: int, light: PreviewLight,
+                           target: Any, subtract: bool = False) -> None:
+        block = self.blocks[i]
+        shader = light.shaders.get(block.material)
+        row0, count, sample_list = lv.rows[i]
+        if shader is None or count == 0:
+            return
+        if block.is_background:
+            kwargs = {"params": light.background_bindings}
+        else:
+            kwargs = {"params": block.parameters, "light_bindings": light.bindings,
+                      "light_link": light.link, "light_index": light.index}
+        self._node(shader).run(self.channels[i], sample_list, row0, count, target,
+                               subtract=subtract, **kwargs)
+        self.reshaded.append((name, block.material, light.path))
+
+    # ---------------------------------------------------------- lifetime
+    def release(self) -> None:
+        with self.ctx:
+            for lv in self.levels.values():
+                lv.cache.release()
+                lv.resolve.release()
+                for _, _, tex in lv.rows:
+                    tex.release()
+            for node in self.shade_nodes.values():
+                node.compiled.release()
+            for channels in self.channels:
+                channels.release()
+            self.sum_node.release()
+            self.gpu.release()
+        if self._owns_ctx:
+            self.ctx.release()
+
+    def __enter__(self) -> "PreviewGraph":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
