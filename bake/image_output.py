@@ -121,8 +121,8 @@ def display_transform(config_path: str | None = None, display: str | None = None
                              f"config has no colour space {source!r}; treating the render as "
                              "its scene_linear role")
         source = ocio.ROLE_SCENE_LINEAR
-    transform = ocio.DisplayViewTransform(src=source, display=display, view=view)
     try:
+        transform = ocio.DisplayViewTransform(src=source, display=display, view=view)
         processor = config.getProcessor(transform)
     except Exception as exc:
         raise InputError(f"display {display!r} / view {view!r}: {exc}", where=config_path) from None

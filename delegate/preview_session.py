@@ -215,6 +215,25 @@ class PreviewSession:
         self.graph.set_light(preview)
 
     # ------------------------------------------------------------ images
+    def static_aovs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Depth, normal and prim id per pixel - the same for every light
+        edit: from the IFB's static images and the shading normal cached for
+        each pixel's front shading sample."""
+        ifb = self.bake.ifb
+        normals = np.zeros((self.bake.dfb.sample_count, 3), np.float32)
+        for block in self.bake.dfb.blocks:
+            channel = block.layout.channels.get("global:N")
+            if block.material == BACKGROUND or channel is None:
+                continue
+            if channel.literal is not None:
+                normals[block.samples] = np.asarray(channel.literal, np.float32)
+            else:
+                normals[block.samples] = block.layout.unpack(block.floats,
+                                                             block.ints)["global:N"]
+        front = ifb.front_sample
+        normal = np.where((front >= 0)[..., None], normals[np.maximum(front, 0)], 0.0)
+        return ifb.depth, normal.astype(np.float32), ifb.prim_id
+
     def render(self, budget_ms: float | None = None) -> ProgressiveFrame:
         return self.graph.render(budget_ms)
 

@@ -51,14 +51,23 @@ class GraphNode:
         self.runs = 0
 
 
+def pot_rows(texels: int, width: int) -> int:
+    """Rows for ``texels`` at ``width`` per row, rounded up to a power of
+    two: llvmpipe specializes (JIT-compiles anew) each shader for whether
+    its textures' sizes are powers of two, so every texture a shader reads
+    per level keeps one kind of size."""
+    rows = max(1, -(-int(texels) // width))
+    return 1 << (rows - 1).bit_length()
+
+
 def data_texture(ctx: Any, values: np.ndarray, dtype: str, width: int = DATA_WIDTH) -> Any:
     """A 1-D array as a one-channel 2-D texture ``width`` texels wide (value
-    i at texel (i % width, i // width)); at least one texel."""
+    i at texel (i % width, i // width)), a power of two rows high."""
     import moderngl
 
     values = np.asarray(values).reshape(-1)
-    w = max(1, min(width, len(values)))
-    h = max(1, -(-len(values) // w))
+    w = width
+    h = pot_rows(len(values), w)
     padded = np.zeros(w * h, {"u4": np.uint32, "f4": np.float32}[dtype])
     padded[:len(values)] = values
     tex = ctx.texture((w, h), 1, padded.tobytes(), dtype=dtype)
@@ -105,14 +114,15 @@ class ShadeNode(GraphNode):
                             ("u_width", RADIANCE_WIDTH), ("u_count", count)):
             if name in program:
                 program[name].value = int(value)
+        if "u_output_scale" in program:
+            program["u_output_scale"].value = -1.0 if subtract else 1.0
         rows = -(-count // RADIANCE_WIDTH)
         target.use()
         target.viewport = (0, row0, RADIANCE_WIDTH, rows)
         ctx.enable(moderngl.BLEND)
         ctx.blend_func = moderngl.ONE, moderngl.ONE
-        ctx.blend_equation = moderngl.FUNC_REVERSE_SUBTRACT if subtract else moderngl.FUNC_ADD
-        self.compiled.vao.render(moderngl.TRIANGLES, vertices=3)
         ctx.blend_equation = moderngl.FUNC_ADD
+        self.compiled.vao.render(moderngl.TRIANGLES, vertices=3)
         ctx.disable(moderngl.BLEND)
         for tex in extra:
             tex.release()

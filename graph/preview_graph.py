@@ -9,7 +9,8 @@ passes).  `PreviewGraph` owns the GL resources of one bake:
 * per refinement level (`refinement.py`), the level's sample lists - each
   block's samples that the level's entries reference, packed row-aligned
   into the level's radiance textures - its `ResolveNode`, and its
-  `LevelCache`, the light cache of paper 5.3.
+  `LevelCache`, the light cache of paper 5.3;
+* the display transform (`display_transform.py`) for what a viewport shows.
 
 A host sets state - `set_light`, `remove_light`, `set_material_parameters` -
 and asks for images: `render_level(name)` brings one level up to date and
@@ -31,9 +32,10 @@ import numpy as np
 
 from lightspeed.specialize.gpu_evaluator import ChannelTextures, GpuEvaluator
 
+from .display_transform import DisplayTransform
 from .gl_context import headless_context, renderer_name
 from .nodes import RADIANCE_WIDTH, ResolveNode, ShadeNode, SumNode, compile_sample_list, \
-    data_texture
+    data_texture, pot_rows
 from .preview_inputs import IndirectFramebufferData, PreviewLight, ShadingBlock, shader_digest
 from .refinement import LEVELS, RefinementLevel, build_levels
 
@@ -51,8 +53,14 @@ def _in_context(method):
     whichever is current."""
     @functools.wraps(method)
     def wrapper(self, *args, **kwargs):
-        with self.ctx:
+        if getattr(self, "_context_depth", 0):  # already current (a nested call)
             return method(self, *args, **kwargs)
+        self._context_depth = 1
+        try:
+            with self.ctx:
+                return method(self, *args, **kwargs)
+        finally:
+            self._context_depth = 0
     return wrapper
 
 
@@ -87,7 +95,7 @@ class LevelCache:
 
     def __init__(self, ctx: Any, texels: int):
         self.ctx = ctx
-        self.size = (RADIANCE_WIDTH, max(1, -(-texels // RADIANCE_WIDTH)))
+        self.size = (RADIANCE_WIDTH, pot_rows(texels, RADIANCE_WIDTH))
         self.base, self.base_fbo = self._target()
         self.total, self.total_fbo = self._target()
         self.base_members: dict[str, str] = {}
@@ -172,6 +180,8 @@ class PreviewGraph:
                        for name in LEVELS}
         for shader in self._all_shaders():
             self._node(shader)
+        self._display: DisplayTransform | None = None
+        self._display_key: tuple = ()
         self.setup_seconds = time.perf_counter() - clock
 
     # ------------------------------------------------------------ set-up
@@ -276,6 +286,21 @@ class PreviewGraph:
             seconds[name] = time.perf_counter() - clock
             best = name
         return ProgressiveFrame(self.levels[best].image, best, best == LEVELS[-1], seconds)
+
+    @_in_context
+    def display_image(self, name: str, *, config_path: str | None = None,
+                      display: str | None = None, view: str | None = None) -> np.ndarray:
+        """Level ``name`` through the OCIO display/view transform on the GPU
+        (`display_transform.py`): (h, w, 3) uint8, as the PNG writer encodes."""
+        self.render_level(name)
+        key = (config_path, display, view)
+        if self._display is None or self._display_key != key:
+            if self._display is not None:
+                self._display.release()
+            self._display = DisplayTransform(self.ctx, config_path, display, view)
+            self._display_key = key
+        self._display.run(self.levels[name].resolve.image)  # exposure is in the resolve
+        return self._display.read_rgb8()
 
     @_in_context
     def render_uncached(self, name: str) -> np.ndarray:
@@ -418,6 +443,8 @@ class PreviewGraph:
             for channels in self.channels:
                 channels.release()
             self.sum_node.release()
+            if self._display is not None:
+                self._display.release()
             self.gpu.release()
         if self._owns_ctx:
             self.ctx.release()

@@ -11,10 +11,11 @@ Conventions every command follows:
 * outputs are written aside and renamed into place, never half-written.
 
 Commands: ``info`` (what a stage syncs to), ``render`` (the reference
-final-frame render), ``demo`` (build the embedded demo shot and render it),
-``specialize`` (split the materials, write the dynamic GLSL), ``bake`` (the
-deep and indirect framebuffers and the bake layer beside the stage),
-``plugin-path`` (where the Plug registration lives).
+final-frame render), ``demo`` (build the embedded demo shot, render it, bake
+it and run a scripted preview session), ``specialize`` (split the materials,
+write the dynamic GLSL), ``bake`` (the deep and indirect framebuffers and the
+bake layer beside the stage), ``preview`` (the GPU preview of a bake, with
+edits), ``plugin-path`` (where the Plug registration lives).
 """
 from __future__ import annotations
 
@@ -137,6 +138,8 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", default="lightspeed-demo",
                       help="directory for the shot and its renders (default ./lightspeed-demo)")
     _add_render_options(demo, DEMO_SAMPLES)
+    demo.add_argument("--no-preview", action="store_true",
+                      help="only the reference render: no bake and no scripted preview session")
     demo.add_argument("--json", action="store_true", help="print one JSON object")
 
     spec = sub.add_parser("specialize",
@@ -176,6 +179,28 @@ def build_parser() -> argparse.ArgumentParser:
                       help="also resolve the preview on the CPU (the dynamic programs over "
                            "the deep framebuffer) into this multi-part EXR")
     bake.add_argument("--json", action="store_true", help="print one JSON object")
+
+    preview = sub.add_parser("preview", help="the GPU preview of a baked shot: apply light and "
+                                             "material edits, write the image")
+    preview.add_argument("stage", help="USD stage file")
+    _add_sampling_options(preview, DEFAULT_SAMPLES)
+    preview.add_argument("--shading-rate", type=_positive_float, default=1.0, metavar="R",
+                         help="shading rate of the bake to use (default 1)")
+    preview.add_argument("--edit", action="append", default=[], metavar="GLOB",
+                         help="editable material parameters of the bake (repeatable)")
+    preview.add_argument("--layer", help="bake layer (default: <stage>.lightspeed.usda)")
+    preview.add_argument("--no-bake", action="store_true",
+                         help="refuse instead of baking when the bake is missing or stale")
+    preview.add_argument("--set", action="append", default=[], metavar="PATH.ATTR=VALUE",
+                         help="an edit before the image, e.g. "
+                              "/World/Lights/Key.inputs:intensity=5 (repeatable, in order)")
+    preview.add_argument("--level", choices=("coarse", "half", "pixel", "final"),
+                         default="final", help="refinement level of the image (default final)")
+    preview.add_argument("--out", help="EXR to write (default: <stage name>.preview.exr here)")
+    preview.add_argument("--png", help="display PNG (default: beside the EXR)")
+    preview.add_argument("--display", help="OCIO display for the PNG (default: the config's)")
+    preview.add_argument("--view", help="OCIO view for the PNG (default: the display's)")
+    preview.add_argument("--json", action="store_true", help="print one JSON object")
 
     path = sub.add_parser("plugin-path", help="print the directory to add to PXR_PLUGINPATH_NAME")
     path.add_argument("--json", action="store_true")
@@ -304,7 +329,23 @@ def cmd_demo(args, diagnostics: Diagnostics, progress: Progress) -> dict:
     result = _render_stage(str(shot), args, diagnostics, progress,
                            os.path.join(args.out, "shot.exr"), os.path.join(args.out, "shot.png"))
     result["outputs"].insert(0, os.path.abspath(shot))
+    if not args.no_preview:
+        from lightspeed.preview_command import DEMO_EDITABLE, open_preview, scripted_session
+
+        args.stage, args.shading_rate = str(shot), 1.0
+        session, report = open_preview(args, diagnostics, progress, _sync_shot, DEMO_EDITABLE)
+        with session:
+            report.update(scripted_session(session, args.out, args, diagnostics))
+        report["reference_seconds"] = result.get("stats", {}).get("seconds")
+        result["preview"] = report
+        result["outputs"] += [e["png"] for e in report["edits"]]
     return result
+
+
+def cmd_preview(args, diagnostics: Diagnostics, progress: Progress) -> dict:
+    from lightspeed.preview_command import cmd_preview as run_preview
+
+    return run_preview(args, diagnostics, progress, _sync_shot)
 
 
 def cmd_specialize(args, diagnostics: Diagnostics, progress: Progress) -> dict:
@@ -456,7 +497,8 @@ def cmd_plugin_path(args, diagnostics: Diagnostics, progress: Progress) -> dict:
 
 
 COMMANDS = {"info": cmd_info, "render": cmd_render, "demo": cmd_demo,
-            "specialize": cmd_specialize, "bake": cmd_bake, "plugin-path": cmd_plugin_path}
+            "specialize": cmd_specialize, "bake": cmd_bake, "preview": cmd_preview,
+            "plugin-path": cmd_plugin_path}
 
 
 if __name__ == "__main__":  # pragma: no cover

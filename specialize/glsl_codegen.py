@@ -1284,13 +1284,16 @@ SUPPORTED_BUILTINS = frozenset(_OPS) | {"shadow", "shadow_dir", "ies", "environm
 # SAMPLE_LIST_DEFINE inserted after the #version line: fragment j of the
 # rows from u_row0 on then shades the block row held by texel j of
 # u_sample_list, and the channels are read at that row's texel of
-# textures u_channel_width wide.
+# textures u_channel_width wide; the colour is scaled by u_output_scale (the
+# host subtracts with -1 under additive blending: one blend state, so
+# llvmpipe JIT-compiles one variant per shader).
 SAMPLE_LIST_DEFINE = "#define LS_SAMPLE_LIST 1"
 SAMPLE_LIST_UNIFORMS = [
     "#ifdef LS_SAMPLE_LIST",
     "uniform usampler2D u_sample_list;  // block rows to shade, u_width per row",
     "uniform int u_row0;                // first target row of this block's list",
     "uniform int u_channel_width;       // texels per row of the channel textures",
+    "uniform float u_output_scale;      // -1 takes a contribution away (additive blending)",
     "#endif",
 ]
 SAMPLE_INDEXING = [
@@ -1443,7 +1446,11 @@ def generate_shader(dynamic: Program, light: Any, layout: ChannelLayout, *, name
                  "    float lv_light_diffuse = 0.0;", "    float lv_light_specular = 0.0;"]
     body += ["    vec3 o_Ci = vec3(0.0);"] + ["    " + d for d in main.declarations()]
     body += main.lines
-    body += ["    ls_color = vec4(ls_finite(o_Ci), 1.0);", "}"]
+    body += ["#ifdef LS_SAMPLE_LIST",
+             "    ls_color = vec4(ls_finite(o_Ci) * u_output_scale, 1.0);",
+             "#else",
+             "    ls_color = vec4(ls_finite(o_Ci), 1.0);",
+             "#endif", "}"]
 
     sections = [
         "\n".join(header), library, "\n\n".join(resource_sources),

@@ -238,15 +238,24 @@ def test_info_prints_what_was_synced(tmp_path, capsys):
     assert "/World/Camera" in text and "distant" in text
 
 
-def test_demo_builds_the_shot_and_renders_it(tmp_path, capsys):
+def test_demo_builds_the_shot_renders_it_and_runs_a_preview_session(tmp_path, capsys):
     out = tmp_path / "demo"
     code, report = run_json(capsys, "demo", "--out", str(out), "--res", "32x18", "--samples", "1",
                             "--light-samples", "1")
     assert code == 0
-    assert [Path(p).name for p in report["outputs"]] == ["shot.usda", "shot.exr", "shot.png"]
+    names = [Path(p).name for p in report["outputs"]]
+    assert names[:3] == ["shot.usda", "shot.exr", "shot.png"]
     parts = read_exr_parts(str(out / "shot.exr"))
     assert len([p for p in parts if p.startswith("light:")]) == 8
     assert not [w for w in report["warnings"] if "NaN" in w]
+    # The scripted session: every kind of edit, each timed at every level.
+    edits = report["preview"]["edits"]
+    labels = " ".join(e["edit"] for e in edits)
+    for kind in ("intensity", "colour", "moved", "cone", "added", "removed", "material"):
+        assert kind in labels
+    assert all(set(e["seconds"]) == {"coarse", "half", "pixel", "final"} for e in edits)
+    assert names[3:] == [f"preview_{i + 1:02d}.png" for i in range(len(edits))]
+    assert (out / "shot.lightspeed.usda").is_file()
 
 
 def test_plugin_path_points_at_a_plug_info(capsys):

@@ -233,3 +233,34 @@ def test_a_bake_whose_glsl_this_version_would_not_generate_is_refused(shot):
         **bake.shaders[material].glsl, "ambient": "// another compiler\n"})
     with pytest.raises(LightspeedError, match="re-bake"):
         PreviewSession(scene, replace(bake, shaders=tampered))
+
+
+def test_the_gpu_display_transform_matches_the_cpu_png_encoding(session):
+    from lightspeed.bake.image_output import display_transform
+
+    linear = session.render_level("final")
+    processor, _, _ = display_transform()
+    rgb = np.ascontiguousarray(linear[..., :3], np.float32).copy()
+    processor.applyRGB(rgb)
+    expected = np.round(np.clip(np.nan_to_num(rgb), 0.0, 1.0) * 255.0).astype(int)
+    shown = session.graph.display_image("final").astype(int)
+    assert np.abs(shown - expected).max() <= 1
+
+
+def test_a_graph_attached_to_a_hosts_context_leaves_it_alive(shot):
+    import moderngl
+
+    scene, bake, _ = shot
+    host = moderngl.create_context(standalone=True, backend="egl", require=430)
+    try:
+        with PreviewSession(scene, bake, ctx=host) as s:
+            assert s.graph.ctx is host
+            image = s.render_level("coarse")
+        with host:  # still usable by its owner after the graph let go
+            fbo = host.simple_framebuffer((2, 2))
+            fbo.use()
+            fbo.clear(0.25, 0.5, 0.75, 1.0)
+            assert np.frombuffer(fbo.read(), np.uint8)[:3].tolist() == [64, 128, 191]
+        assert np.isfinite(image).all()
+    finally:
+        host.release()
