@@ -28,7 +28,8 @@ DESIGN.md section 3.5.  Beside ``/dir/shot.usda`` a bake writes
                     the binding cannot type);
   - ``shadow.exr``  parts ``positions`` (X, Y, Z FLOAT) and ``triangles``
                     (``v0``-``v2``, ``primId``, ``flags`` UINT: bit 0 opaque,
-                    bit 1 double-sided), each laid out like a DFB block;
+                    bit 1 double-sided; ``opacity`` FLOAT at the centroid),
+                    each laid out like a DFB block;
   - ``glsl/<material>/<variant>.frag`` and ``graph.json``.
 
 Compression is lossless everywhere (ZIP for flat parts, ZIPS for the deep
@@ -496,7 +497,9 @@ def _write_shadow(shadow: ShadowGeometry, path: str) -> None:
                       "v1": _table_image(_as_uint32_bits(triangles[:, 1]), count),
                       "v2": _table_image(_as_uint32_bits(triangles[:, 2]), count),
                       "primId": _table_image(_as_uint32_bits(shadow.prim_id), count),
-                      "flags": _table_image(flags, count)}, name="triangles"),
+                      "flags": _table_image(flags, count),
+                      "opacity": _table_image(np.ascontiguousarray(
+                          shadow.opacity, np.float32), count)}, name="triangles"),
     ]
     _write_exr(parts, path)
 
@@ -515,8 +518,9 @@ def _read_shadow(path: str) -> ShadowGeometry:
                           for i in range(3)], axis=1).view(np.int32)
     prim_id = _table_column(channels, "primId", np.uint32, count, path).view(np.int32)
     flags = _table_column(channels, "flags", np.uint32, count, path)
+    opacity = _table_column(channels, "opacity", np.float32, count, path)
     return ShadowGeometry(positions, triangles, prim_id, (flags & _FLAG_OPAQUE) != 0,
-                          (flags & _FLAG_DOUBLE_SIDED) != 0)
+                          (flags & _FLAG_DOUBLE_SIDED) != 0, opacity)
 
 
 def _exr():

@@ -243,7 +243,7 @@ def _material_shaders(material: MaterialBake, variants: list[LightVariant],
 def _shadow_geometry(scene: Scene, tracer: RayTracer, shading: HitShading) -> ShadowGeometry:
     """Every mesh's triangles at the shading reference time, in render space."""
     bucket = reference_bucket(scene)
-    positions, triangles, prim_id, opaque, double_sided = [], [], [], [], []
+    positions, triangles, prim_id, opaque, double_sided, opacity = [], [], [], [], [], []
     base = 0
     for i, mesh in enumerate(scene.meshes):
         slices = tracer.points[i]
@@ -254,11 +254,26 @@ def _shadow_geometry(scene: Scene, tracer: RayTracer, shading: HitShading) -> Sh
         prim_id.append(np.full(t, mesh.prim_id, np.int32))
         opaque.append(np.full(t, bool(shading.mesh_opaque[i])))
         double_sided.append(np.full(t, bool(mesh.double_sided)))
+        opacity.append(np.ones(t, np.float32) if shading.mesh_opaque[i] else
+                       _centroid_opacity(shading, i, t, bucket))
         base += len(pts)
     return ShadowGeometry(np.concatenate(positions).astype(np.float32),
                           np.concatenate(triangles).astype(np.int32),
                           np.concatenate(prim_id), np.concatenate(opaque),
-                          np.concatenate(double_sided))
+                          np.concatenate(double_sided), np.concatenate(opacity))
+
+
+def _centroid_opacity(shading: HitShading, mesh: int, count: int, bucket: int) -> np.ndarray:
+    """A transparent mesh's opacity at each triangle's centroid (what its
+    shadow lets through, for the preview's translucency maps)."""
+    from .hit_shading import SurfaceHits
+
+    third = np.full(count, 1.0 / 3.0, np.float32)
+    hits = SurfaceHits(np.full(count, mesh, np.int64), np.arange(count, dtype=np.int64),
+                       third, third, np.full(count, bucket, np.int64),
+                       np.tile(np.float32([0.0, 0.0, -1.0]), (count, 1)),
+                       np.zeros(count, np.int64))
+    return np.clip(shading.opacity(hits), 0.0, 1.0).astype(np.float32)
 
 
 def _graph_description(scene: Scene, dfb: DeepFramebuffer, variants: list[LightVariant]) -> dict:

@@ -6,7 +6,8 @@ geometry does not, so the bake keeps every mesh's triangles in render space
 shading reference time, each tagged with its prim id - a light's shadow link
 mask, indexed by prim id, says which triangles cast its shadows - and whether
 its material is statically opaque (transparent casters need their opacity in
-a shadow map; opaque ones need depth only).
+a shadow map - the bake evaluates it at each transparent triangle's
+centroid - while opaque ones need depth only).
 """
 from __future__ import annotations
 
@@ -22,6 +23,13 @@ class ShadowGeometry:
     prim_id: np.ndarray  # (triangles,) int32
     opaque: np.ndarray  # (triangles,) bool: the material is statically opaque
     double_sided: np.ndarray  # (triangles,) bool
+    # (triangles,) float32: each triangle's opacity at its centroid (1 where
+    # opaque) - what a transparent caster lets through is 1 - opacity.
+    opacity: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.opacity is None:
+            self.opacity = np.ones(len(self.triangles), np.float32)
 
     @property
     def triangle_count(self) -> int:

@@ -34,7 +34,8 @@ from lightspeed.bake.shot_bake import ShotBake
 from lightspeed.bake.shot_setup import lower_scene_materials, render_space_light
 from lightspeed.bake.specialization import file_stem, light_variant_key
 from lightspeed.graph.preview_graph import PreviewGraph, ProgressiveFrame
-from lightspeed.graph.preview_inputs import IndirectFramebufferData, PreviewLight, ShadingBlock
+from lightspeed.graph.preview_inputs import IndirectFramebufferData, PreviewLight, ShadingBlock, \
+    ShadowCasters, ShadowSpec
 from lightspeed.specialize.cache_compression import apply_compression
 from lightspeed.specialize.diagnostics import Diagnostics, LightspeedError
 from lightspeed.specialize.glsl_codegen import generate_shader
@@ -63,7 +64,8 @@ class PreviewSession:
     within a budget) or `render_level`."""
 
     def __init__(self, scene: Scene, bake: ShotBake, *, ctx: Any = None,
-                 diagnostics: Diagnostics | None = None, resolve_mode: str = "gather"):
+                 diagnostics: Diagnostics | None = None, resolve_mode: str = "gather",
+                 shadows: bool = True, coarse_shadows: bool = False):
         self.scene = scene
         self.bake = bake
         self.diagnostics = diagnostics if diagnostics is not None else Diagnostics()
@@ -80,8 +82,13 @@ class PreviewSession:
         ifb = bake.ifb
         data = IndirectFramebufferData(bake.width, bake.height, ifb.offsets, ifb.sample,
                                        ifb.weight, ifb.alpha, bake.dfb.sample_count)
+        geometry = bake.shadow_geometry
+        casters = ShadowCasters(geometry.positions, geometry.triangles, geometry.prim_id,
+                                geometry.opaque, geometry.opacity)
         self.graph = PreviewGraph(data, blocks, lights, bake.exposure_scale, ctx=ctx,
-                                  resolve_mode=resolve_mode, description=bake.graph)
+                                  resolve_mode=resolve_mode, description=bake.graph,
+                                  casters=casters, receivers=self._receivers(),
+                                  shadows=shadows, coarse_shadows=coarse_shadows)
 
     @classmethod
     def from_bake(cls, scene: Scene, bake: ShotBake, **kwargs) -> "PreviewSession":
@@ -163,18 +170,60 @@ class PreviewSession:
             background_bindings = bindings
         link = np.asarray(light.light_link, bool)
         return PreviewLight(light.path, index, bindings, None if link.all() else link, shaders,
-                            background_bindings)
+                            background_bindings, self._shadow_spec(light))
+
+    def _shadow_spec(self, light: Light) -> ShadowSpec | None:
+        """How the light's shadow map is made (None: it casts none - shadows
+        disabled, or a dome, whose occlusion a map cannot hold)."""
+        if light.type == "dome" or not light.param("shadow:enable", True):
+            return None
+        m = np.asarray(light.transform, np.float64)
+        scale = float(np.mean(np.linalg.norm(m[:3, :3], axis=1)))
+        mask = np.asarray(light.shadow_link, bool)
+        mask = None if mask.all() else mask
+        if light.type == "distant":
+            half_angle = np.radians(float(light.param("angle", 0.53))) / 2.0
+            return ShadowSpec("ortho", np.zeros(3), -m[2, :3], 2.0 * np.tan(half_angle), mask)
+        size = {"sphere": 0.0 if light.param("treatAsPoint") else light.param("radius", 0.5),
+                "disk": light.param("radius", 0.5),
+                "rect": 0.5 * max(light.param("width", 1.0), light.param("height", 1.0)),
+                "cylinder": 0.0 if light.param("treatAsLine") else 0.5 * light.param(
+                    "length", 1.0)}[light.type]
+        return ShadowSpec("cube", m[3, :3] - self.origin, np.zeros(3), float(size) * scale, mask)
+
+    def _receivers(self) -> np.ndarray:
+        """Render-space positions of the surface shading samples (what the
+        camera sees: distant lights' maps are fitted to them)."""
+        points = []
+        for block in self.bake.dfb.blocks:
+            channel = block.layout.channels.get("global:P")
+            if block.material == BACKGROUND or channel is None:
+                continue
+            if channel.literal is not None:
+                points.append(np.asarray(channel.literal, np.float32).reshape(1, 3))
+            else:
+                points.append(block.layout.unpack(block.floats, block.ints)["global:P"])
+        return np.concatenate(points) if points else self.bake.shadow_geometry.positions
+
+    def set_shadows(self, shadows: bool, coarse_shadows: bool | None = None) -> None:
+        """Shadow maps on or off (off at the coarse level unless asked)."""
+        self.graph.set_shadows(shadows, coarse_shadows)
 
     # ------------------------------------------------------------- edits
     def set(self, attribute_path: str, value: Any) -> str:
         """Set a light input or an editable material parameter by its USD
         attribute path; returns what it was ("light" or "material")."""
         for path, (index, light) in self.scene_lights.items():
-            for name, attr in light.param_paths.items():
-                if attr == attribute_path:
-                    self._replace_light(replace(light, params={**light.params, name: value}),
-                                        index)
-                    return "light"
+            names = [name for name, attr in light.param_paths.items() if attr == attribute_path]
+            if not names and attribute_path.startswith(f"{path}.inputs:"):
+                # An input the stage never authored (a schema default, e.g.
+                # shadow:enable before ShadowAPI is applied).
+                names = [attribute_path[len(f"{path}.inputs:"):]]
+            if names:
+                params = {**light.params, names[0]: value}
+                paths = {**light.param_paths, names[0]: attribute_path}
+                self._replace_light(replace(light, params=params, param_paths=paths), index)
+                return "light"
         for material, state in self.materials.items():
             uniform = state.parameter_paths.get(attribute_path)
             if uniform is not None:

@@ -97,7 +97,7 @@ class ShadeNode(GraphNode):
     def run(self, channels: ChannelTextures, sample_list: Any, row0: int, count: int,
             target: Any, *, params: dict | None = None, light_bindings: dict | None = None,
             light_link: np.ndarray | None = None, light_index: int = 0,
-            subtract: bool = False) -> None:
+            subtract: bool = False, shadow: Any = None) -> None:
         import moderngl
 
         if count == 0:
@@ -116,6 +116,18 @@ class ShadeNode(GraphNode):
                 program[name].value = int(value)
         if "u_output_scale" in program:
             program["u_output_scale"].value = -1.0 if subtract else 1.0
+        if "u_shadow_kind" in program:  # a light shader with shadow hooks
+            program["u_shadow_kind"].value = 0 if shadow is None else shadow.uniforms[
+                "u_shadow_kind"]
+            if shadow is not None:
+                for sampler, texture in shadow.textures.items():
+                    if sampler in program:
+                        unit += 1
+                        texture.use(unit)
+                        program[sampler].value = unit
+                for name, value in shadow.uniforms.items():
+                    if name in program and name != "u_shadow_kind":
+                        program[name].value = value
         rows = -(-count // RADIANCE_WIDTH)
         target.use()
         target.viewport = (0, row0, RADIANCE_WIDTH, rows)

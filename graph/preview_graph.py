@@ -36,7 +36,9 @@ from .display_transform import DisplayTransform
 from .gl_context import headless_context, renderer_name
 from .nodes import RADIANCE_WIDTH, ResolveNode, ShadeNode, SumNode, compile_sample_list, \
     data_texture, pot_rows
-from .preview_inputs import IndirectFramebufferData, PreviewLight, ShadingBlock, shader_digest
+from .preview_inputs import IndirectFramebufferData, PreviewLight, ShadingBlock, ShadowCasters, \
+    shader_digest
+from .shadow_maps import ShadowMap, ShadowMapNode
 from .refinement import LEVELS, RefinementLevel, build_levels
 
 # Lights edited recently keep their own radiance texture; beyond this many
@@ -149,11 +151,18 @@ class PreviewGraph:
 
     def __init__(self, ifb: IndirectFramebufferData, blocks: list[ShadingBlock],
                  lights: list[PreviewLight], exposure: float = 1.0, *, ctx: Any = None,
-                 resolve_mode: str = "gather", description: dict | None = None):
+                 resolve_mode: str = "gather", description: dict | None = None,
+                 casters: ShadowCasters | None = None, receivers: np.ndarray | None = None,
+                 shadows: bool = True, coarse_shadows: bool = False):
         self._owns_ctx = ctx is None
         self.ctx = ctx if ctx is not None else headless_context()
+        self.shadows, self.coarse_shadows = bool(shadows), bool(coarse_shadows)
         with self.ctx:
             self._build(ifb, blocks, lights, exposure, resolve_mode, description)
+            self.shadow_node = None if casters is None else ShadowMapNode(
+                "shadow_maps", self.ctx, casters,
+                receivers if receivers is not None else casters.positions)
+        self._shadow_maps: dict[str, ShadowMap] = {}
 
     def _build(self, ifb, blocks, lights, exposure, resolve_mode, description) -> None:
         self.renderer = renderer_name(self.ctx)
@@ -248,6 +257,46 @@ class PreviewGraph:
             block.parameters = {**block.parameters, **values}
         self._version += 1
 
+    @_in_context
+    def set_shadows(self, shadows: bool, coarse_shadows: bool | None = None) -> None:
+        """Shadow maps on or off (and at the coarse level): every level's
+        cache was shaded with the old choice, so each starts over."""
+        coarse = self.coarse_shadows if coarse_shadows is None else bool(coarse_shadows)
+        if (bool(shadows), coarse) == (self.shadows, self.coarse_shadows):
+            return
+        self.shadows, self.coarse_shadows = bool(shadows), coarse
+        for lv in self.levels.values():
+            size = lv.cache.size[0] * lv.cache.size[1]
+            lv.cache.release()
+            lv.cache = LevelCache(self.ctx, size)
+        self._version += 1
+
+    def _shadow_for(self, level: str, light: PreviewLight):
+        """The light's shadow map at this level, rendered on first use; None
+        when the light has none or shadows are off here."""
+        if light.shadow is None or self.shadow_node is None or not self.shadows or (
+                level == LEVELS[0] and not self.coarse_shadows):
+            return None
+        key = light.shadow.key
+        if key not in self._shadow_maps:
+            self._shadow_maps[key] = self.shadow_node.render(light.shadow)
+        return self._shadow_maps[key]
+
+    def _drop_unused_shadow_maps(self) -> None:
+        """Maps no light state still shaded anywhere refers to (a moved
+        light's old map is kept until its contribution has been taken out
+        of every level's cache)."""
+        used = set()
+        states = list(self.lights.values())
+        for lv in self.levels.values():
+            states += list(lv.cache.base_states.values())
+            states += [entry.light for entry in lv.cache.active.values()]
+        for light in states:
+            if light.shadow is not None:
+                used.add(light.shadow.key)
+        for key in [k for k in self._shadow_maps if k not in used]:
+            self._shadow_maps.pop(key).release()
+
     def set_exposure(self, exposure: float) -> None:
         self.exposure = float(exposure)
         self._version += 1
@@ -262,6 +311,7 @@ class PreviewGraph:
             lv.resolve.run(lv.cache.total, self.exposure)
             lv.image = lv.resolve.read()
             lv.version = self._version
+            self._drop_unused_shadow_maps()
         return lv.image
 
     @_in_context
@@ -427,7 +477,8 @@ class PreviewGraph:
             kwargs = {"params": block.parameters, "light_bindings": light.bindings,
                       "light_link": light.link, "light_index": light.index}
         self._node(shader).run(self.channels[i], sample_list, row0, count, target,
-                               subtract=subtract, **kwargs)
+                               subtract=subtract, shadow=self._shadow_for(name, light),
+                               **kwargs)
         self.reshaded.append((name, block.material, light.path))
 
     # ---------------------------------------------------------- lifetime
@@ -443,6 +494,10 @@ class PreviewGraph:
             for channels in self.channels:
                 channels.release()
             self.sum_node.release()
+            for shadow_map in self._shadow_maps.values():
+                shadow_map.release()
+            if self.shadow_node is not None:
+                self.shadow_node.release()
             if self._display is not None:
                 self._display.release()
             self.gpu.release()

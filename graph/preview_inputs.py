@@ -89,6 +89,40 @@ class ShadingBlock:
 
 
 @dataclass
+class ShadowCasters:
+    """The bake's shadow geometry: render-space triangles with the prim id of
+    each, whether it is opaque (those cast depth) and its opacity (the
+    others cast a translucent shadow, 1 - opacity of the light through)."""
+
+    positions: np.ndarray  # (vertices, 3) float32
+    triangles: np.ndarray  # (triangles, 3) int32
+    prim_id: np.ndarray  # (triangles,) int32
+    opaque: np.ndarray  # (triangles,) bool
+    opacity: np.ndarray | None = None  # (triangles,) float32; None: all opaque
+
+
+@dataclass
+class ShadowSpec:
+    """How a light casts shadows: a ``cube`` map around ``center`` (local
+    lights; ``size`` the light's radius) or an ``ortho`` map along
+    ``direction`` (distant lights; ``size`` the penumbra per unit of depth,
+    2 tan of half the angle); ``caster_mask`` by prim id from shadowLink
+    (None: every prim casts)."""
+
+    kind: str
+    center: np.ndarray
+    direction: np.ndarray
+    size: float
+    caster_mask: np.ndarray | None = None
+
+    @cached_property
+    def key(self) -> str:
+        return _digest(self.kind, np.asarray(self.center, np.float64),
+                       np.asarray(self.direction, np.float64), float(self.size),
+                       self.caster_mask if self.caster_mask is not None else "all")
+
+
+@dataclass
 class PreviewLight:
     """One light's state: the uniform values of its shaders (in render
     space), its light-link mask by prim id (None: every prim lit), its
@@ -102,10 +136,12 @@ class PreviewLight:
     link: np.ndarray | None
     shaders: dict[str, GlslShader]  # block material -> shader
     background_bindings: dict[str, Any] | None = None  # a dome's, for the background block
+    shadow: ShadowSpec | None = None  # None: no shadow map (shadows off, or a dome)
 
     @cached_property
     def content_hash(self) -> str:
         """Computed once: an edit replaces the record (resources are big)."""
         sources = {m: shader_digest(s) for m, s in self.shaders.items()}
         return _digest(self.index, self.bindings, self.link if self.link is not None else "all",
-                       sources, self.background_bindings or {})
+                       sources, self.background_bindings or {},
+                       self.shadow.key if self.shadow is not None else "no shadow")

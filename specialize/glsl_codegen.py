@@ -903,7 +903,7 @@ class _ShaderBuilder:
             names = {}
             kinds = {"radiance": ("radiance",), "sample": ("pdf", "marginal", "conditional"),
                      "pdf": ("pdf",)}
-            for which in entry.needed:
+            for which in sorted(entry.needed):  # a stable source: bakes compare it
                 for part in kinds[which]:
                     names[part] = f"u_env{entry.index}_{part}"
             source, data = lib.environment_functions(prefix, names, entry.env, entry.needed)

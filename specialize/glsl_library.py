@@ -229,11 +229,129 @@ _FINITE = """// builtins "finite_or_zero"; also what the interpreter writes for 
 float ls_finite(float x) { return isnan(x) || isinf(x) ? 0.0 : x; }
 """ + _vectorized("ls_finite", 1)
 
-_SHADOW = """// SHADOW HOOK: shadow maps come in a later issue.  Until then every light
-// sample is unoccluded, which is what the interpreter computes for shading
-// points without a shadow query (ShadingServices.shadow = None).
-float ls_shadow_hook(vec3 p, vec3 target, int light_index) { return 1.0; }
-float ls_shadow_dir_hook(vec3 p, vec3 direction, int light_index) { return 1.0; }"""
+_SHADOW = """// SHADOW HOOKS (paper 6.1).  A full shader (the interpreter's oracle path)
+// computes every light sample unoccluded, as the interpreter does for points
+// without a shadow query (ShadingServices.shadow = None).  In the preview's
+// sample-list mode the host binds the light's shadow map: a cube atlas of
+// distances from the light's centre (six faces side by side) for local
+// lights, an orthographic map of depths along the light for distant ones.
+// Lookups are percentage-closer with a blocker search (PCSS): the penumbra
+// widens with the light's size and the receiver's distance behind the
+// blocker, so area lights cast soft shadows.  The visibility depends on the
+// point only, so it is computed once for all of a light's samples there.
+#ifdef LS_SAMPLE_LIST
+uniform int u_shadow_kind;          // 0 none, 1 cube atlas, 2 orthographic
+uniform sampler2D u_shadow_map;
+uniform vec3 u_shadow_center;       // cube: the light's centre
+uniform vec3 u_shadow_f;            // ortho frame: along the light, right, up
+uniform vec3 u_shadow_r;
+uniform vec3 u_shadow_u;
+uniform vec4 u_shadow_box;          // ortho: x0, y0, 1 / width, 1 / height
+uniform int u_shadow_size;          // texels per cube face / ortho side
+uniform float u_shadow_light_size;  // cube: light radius; ortho: tan(half angle)
+uniform float u_shadow_texel;       // ortho: world size of a texel
+uniform int u_shadow_has_trans;     // 1: transparent casters have maps too
+uniform sampler2D u_shadow_trans_depth;  // nearest transparent caster
+uniform sampler2D u_shadow_trans;        // product of (1 - opacity) of them all
+const vec3 LS_FACE_F[6] = vec3[6](vec3(1, 0, 0), vec3(-1, 0, 0), vec3(0, 1, 0),
+                                  vec3(0, -1, 0), vec3(0, 0, 1), vec3(0, 0, -1));
+const vec3 LS_FACE_R[6] = vec3[6](vec3(0, 0, -1), vec3(0, 0, 1), vec3(1, 0, 0),
+                                  vec3(1, 0, 0), vec3(1, 0, 0), vec3(-1, 0, 0));
+const vec3 LS_FACE_U[6] = vec3[6](vec3(0, 1, 0), vec3(0, 1, 0), vec3(0, 0, -1),
+                                  vec3(0, 0, 1), vec3(0, 1, 0), vec3(0, 1, 0));
+vec3 ls_sh_last_p = vec3(1e30);
+float ls_sh_last_v = 1.0;
+// The map's texel at (face, x, y), x and y clamped inside the face.
+float ls_sh_fetch(int face, ivec2 t) {
+    t = clamp(t, ivec2(0), ivec2(u_shadow_size - 1));
+    return texelFetch(u_shadow_map, ivec2(face * u_shadow_size + t.x, t.y), 0).r;
+}
+// What transparent casters in front of the point let through (a 3x3 mean).
+float ls_sh_translucency(int face, ivec2 centre, float depth, float bias) {
+    if (u_shadow_has_trans == 0) return 1.0;
+    float t = 0.0;
+    for (int j = -1; j <= 1; ++j) {
+        for (int i = -1; i <= 1; ++i) {
+            ivec2 c = clamp(centre + ivec2(i, j), ivec2(0), ivec2(u_shadow_size - 1));
+            ivec2 at = ivec2(face * u_shadow_size + c.x, c.y);
+            bool behind = texelFetch(u_shadow_trans_depth, at, 0).r < depth - bias;
+            t += behind ? texelFetch(u_shadow_trans, at, 0).r : 1.0;
+        }
+    }
+    return t / 9.0;
+}
+float ls_shadow_lookup(vec3 p) {
+    int face = 0;
+    vec2 uv;
+    float depth, texel_angle, bias, penumbra_per_depth;
+    if (u_shadow_kind == 1) {
+        vec3 d = p - u_shadow_center;
+        vec3 a = abs(d);
+        face = a.x >= a.y && a.x >= a.z ? (d.x > 0.0 ? 0 : 1)
+             : a.y >= a.z ? (d.y > 0.0 ? 2 : 3) : (d.z > 0.0 ? 4 : 5);
+        float w = dot(d, LS_FACE_F[face]);
+        uv = vec2(dot(d, LS_FACE_R[face]), dot(d, LS_FACE_U[face])) / w * 0.5 + 0.5;
+        depth = length(d);
+        // A texel spans about 2 / size of the face plane at distance 1.
+        texel_angle = 2.0 / float(u_shadow_size);
+        bias = depth * texel_angle * 2.0 + 1e-4 * depth;
+        penumbra_per_depth = u_shadow_light_size;  // divided by the blocker's distance below
+    } else {
+        uv = (vec2(dot(p, u_shadow_r), dot(p, u_shadow_u)) - u_shadow_box.xy) * u_shadow_box.zw;
+        depth = dot(p, u_shadow_f);
+        texel_angle = 0.0;
+        bias = u_shadow_texel * 2.0 + 1e-4 * abs(depth);
+        penumbra_per_depth = u_shadow_light_size;
+    }
+    vec2 at = uv * float(u_shadow_size);
+    ivec2 centre = ivec2(floor(at));
+    // Blocker search over a small window: the mean depth of what occludes.
+    float blockers = 0.0, blocker_depth = 0.0;
+    for (int j = -2; j <= 2; ++j) {
+        for (int i = -2; i <= 2; ++i) {
+            float stored = ls_sh_fetch(face, centre + ivec2(i, j) * 2);
+            if (stored < depth - bias) { blockers += 1.0; blocker_depth += stored; }
+        }
+    }
+    float through = ls_sh_translucency(face, centre, depth, bias);
+    if (blockers == 0.0) return through;
+    blocker_depth /= blockers;
+    // Penumbra width in world units at the receiver, then in texels.
+    float width = u_shadow_kind == 1
+        ? penumbra_per_depth * (depth - blocker_depth) / max(blocker_depth, 1e-4)
+        : penumbra_per_depth * (depth - blocker_depth);
+    float texel_world = u_shadow_kind == 1 ? depth * texel_angle : u_shadow_texel;
+    float radius = clamp(width / max(texel_world, 1e-8), 1.0, 12.0);
+    float lit = 0.0;
+    for (int j = -3; j <= 3; ++j) {
+        for (int i = -3; i <= 3; ++i) {
+            vec2 offset = vec2(i, j) * (radius / 3.0);
+            float stored = ls_sh_fetch(face, ivec2(floor(at + offset)));
+            lit += stored < depth - bias ? 0.0 : 1.0;
+        }
+    }
+    return lit / 49.0 * through;
+}
+float ls_shadow_visibility(vec3 p) {
+    if (u_shadow_kind == 0) return 1.0;
+    if (p != ls_sh_last_p) { ls_sh_last_p = p; ls_sh_last_v = ls_shadow_lookup(p); }
+    return ls_sh_last_v;
+}
+#endif
+float ls_shadow_hook(vec3 p, vec3 target, int light_index) {
+#ifdef LS_SAMPLE_LIST
+    return ls_shadow_visibility(p);
+#else
+    return 1.0;
+#endif
+}
+float ls_shadow_dir_hook(vec3 p, vec3 direction, int light_index) {
+#ifdef LS_SAMPLE_LIST
+    return ls_shadow_visibility(p);
+#else
+    return 1.0;
+#endif
+}"""
 
 _LATLONG = """// environment_map.direction_to_st / st_to_direction (the lat-long frame).
 vec2 ls_dir_to_st(vec3 d) {

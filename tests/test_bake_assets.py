@@ -111,7 +111,8 @@ def synthetic_bake(stage_path: str, *, seed: int = 0, name: str = "cam",
     shadow = ShadowGeometry(random_bits(rng, (vertices, 3)),
                             rng.integers(0, vertices, (triangles, 3)).astype(np.int32),
                             rng.integers(1, 50, triangles).astype(np.int32),
-                            rng.random(triangles) < 0.5, rng.random(triangles) < 0.5)
+                            rng.random(triangles) < 0.5, rng.random(triangles) < 0.5,
+                            rng.random(triangles).astype(np.float32))
     shaders = {
         "/World/Looks/Red": MaterialShaders(
             "/World/Looks/Red",

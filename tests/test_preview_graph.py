@@ -1,7 +1,7 @@
 """The GPU preview graph (paper chapters 5-6) against the CPU resolve.
 
 Oracle step 3 (DESIGN.md section 5) on the GPU: at the final level, with
-shadows off, the preview equals the CPU resolve of the same bake - which
+shadows off (shadow maps are measured in test_shadow_maps.py), the preview equals the CPU resolve of the same bake - which
 `test_bake_oracle.py` proves equal to the reference render - to float32
 precision, on a shot with motion blur, depth of field, several layers of
 transparency, a wide pixel filter and every UsdLux light type.  Then the
@@ -50,7 +50,7 @@ def shot(tmp_path_factory):
 @pytest.fixture(scope="module")
 def session(shot):
     scene, bake, _ = shot
-    with PreviewSession(scene, bake) as s:
+    with PreviewSession(scene, bake, shadows=False) as s:
         yield s
 
 
@@ -87,7 +87,7 @@ def test_each_light_alone_equals_its_cpu_resolve(shot, tmp_path):
     scene, bake, _ = shot
     for keep in scene.lights:
         alone = replace(scene, lights=[keep])
-        with PreviewSession(alone, bake) as s:
+        with PreviewSession(alone, bake, shadows=False) as s:
             np.testing.assert_allclose(s.render_level("final"), cpu_image(shot, s),
                                        atol=ATOL, err_msg=keep.path)
 
@@ -99,7 +99,7 @@ def light_params(session, path):
 def test_a_long_random_edit_sequence_matches_a_fresh_evaluation(shot, tmp_path):
     scene, bake, _ = shot
     rng = np.random.default_rng(7)
-    with PreviewSession(scene, bake) as s:
+    with PreviewSession(scene, bake, shadows=False) as s:
         added = 0
         for step in range(200):
             live = list(s.scene_lights)
@@ -215,7 +215,7 @@ def test_progressive_rendering_starts_coarse_and_converges(session):
 
 def test_scatter_resolve_gives_the_gather_image(shot):
     scene, bake, _ = shot
-    with PreviewSession(scene, bake, resolve_mode="scatter") as scatter:
+    with PreviewSession(scene, bake, resolve_mode="scatter", shadows=False) as scatter:
         np.testing.assert_allclose(scatter.render_level("final"), cpu_image(shot, scatter),
                                    atol=ATOL)
 
@@ -253,7 +253,7 @@ def test_a_graph_attached_to_a_hosts_context_leaves_it_alive(shot):
     scene, bake, _ = shot
     host = moderngl.create_context(standalone=True, backend="egl", require=430)
     try:
-        with PreviewSession(scene, bake, ctx=host) as s:
+        with PreviewSession(scene, bake, ctx=host, shadows=False) as s:
             assert s.graph.ctx is host
             image = s.render_level("coarse")
         with host:  # still usable by its owner after the graph let go

@@ -2,6 +2,7 @@
 writing the dynamic GLSL and the paper-style statistics."""
 from __future__ import annotations
 
+import os
 import json
 from pathlib import Path
 
@@ -74,3 +75,35 @@ def test_material_option_limits_the_output_and_measure_times_the_shaders(tmp_pat
     for timing in material["timings_ms"].values():
         assert timing["compile"] > 0 and timing["shade"] > 0
     assert report["gl_renderer"]
+
+
+def test_generated_glsl_does_not_depend_on_the_hash_seed(tmp_path):
+    """A bake stores its GLSL and a later process regenerates and compares it:
+    the source must not follow set iteration order (a textured dome's
+    sampling tables once did)."""
+    import subprocess
+    import sys
+
+    from lightspeed.demo_stage import build_demo_stage
+
+    shot = build_demo_stage(tmp_path / "demo")
+    script = (
+        "import hashlib, sys\n"
+        "from lightspeed.delegate.scene_sync import sync_stage\n"
+        "from lightspeed.bake.specialization import specialize_scene, light_variants, "
+        "generate_shaders\n"
+        "from lightspeed.specialize.diagnostics import Diagnostics\n"
+        "scene = sync_stage(sys.argv[1], resolution=(8, 6), motion_samples=1)\n"
+        "d = Diagnostics()\n"
+        "variants = [v for v in light_variants(scene, 2, d) if v.key.startswith('dome')]\n"
+        "spec = specialize_scene(scene, [], diagnostics=d)[0]\n"
+        "generate_shaders(spec, variants)\n"
+        "print(hashlib.sha1(''.join(s.source for s in spec.shaders.values()).encode())"
+        ".hexdigest())\n")
+    digests = set()
+    for seed in ("1", "2", "3"):
+        proc = subprocess.run([sys.executable, "-c", script, str(shot)], capture_output=True,
+                              text=True, timeout=300, env={**os.environ, "PYTHONHASHSEED": seed})
+        assert proc.returncode == 0, proc.stderr
+        digests.add(proc.stdout.strip())
+    assert len(digests) == 1

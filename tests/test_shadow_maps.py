@@ -1,0 +1,134 @@
+"""Shadow maps (paper 6.1) against the reference renderer's ray-cast shadows.
+
+DESIGN.md section 5, step 4: shadow maps are an approximation, so their
+error is measured and bounded, not asserted to be zero.  The bounds:
+
+* the whole preview shot - six local and distant lights over three
+  semi-transparent panes, a transparent sphere and a metal ball, plus a dome
+  whose occlusion no map holds - keeps the mean error at most 6% of the mean
+  brightness (measured 4.8%) and at most 60% of what leaving shadows out
+  costs (measured 47%): the rest is the dome's missing occlusion,
+  transparent receivers dimmed by their own transmittance, and one
+  visibility per point where the reference casts a ray per light sample;
+* a small light over opaque casters - where a map is exact but for its
+  texel size and the filter - keeps it within 1% (measured 0.5%).
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from pxr import Usd, UsdShade
+
+from lightspeed.bake.bake_pipeline import bake_shot
+from lightspeed.bake.pixel_filter import PixelFilter
+from lightspeed.bake.reference_render import ReferenceSettings, render_reference
+from lightspeed.bake.shot_bake import BakeSettings
+from lightspeed.delegate.preview_session import PreviewSession
+from lightspeed.delegate.scene_sync import sync_stage
+
+from bake_scenes import preview_shot
+
+S = 2
+RES = (96, 64)
+FILTER = PixelFilter("gaussian", 2.0)
+
+
+def shot_of(path, lights=None):
+    scene = sync_stage(str(path), motion_samples=S * S)
+    if lights is not None:
+        scene = replace(scene, lights=[li for li in scene.lights if li.path in lights])
+    bake, _ = bake_shot(scene, BakeSettings(samples=S, shading_rate=1.0 / S, pixel_filter=FILTER))
+    return scene, bake
+
+
+def reference(scene, shadows):
+    return render_reference(scene, ReferenceSettings(samples=S, shadows=shadows,
+                                                     pixel_filter=FILTER)).beauty
+
+
+def relative_error(image, truth):
+    return float(np.abs(image[..., :3] - truth[..., :3]).mean() / truth[..., :3].mean())
+
+
+@pytest.fixture(scope="module")
+def full_shot(tmp_path_factory):
+    return shot_of(preview_shot(tmp_path_factory.mktemp("shadows"), resolution=RES))
+
+
+@pytest.fixture(scope="module")
+def opaque_spot(tmp_path_factory):
+    path = preview_shot(tmp_path_factory.mktemp("opaque"), resolution=RES)
+    stage = Usd.Stage.Open(str(path))
+    for prim in stage.Traverse():
+        opacity = UsdShade.Shader(prim).GetInput("opacity") if prim.GetName() == "Surface" \
+            else None
+        if opacity:
+            opacity.Set(1.0)
+    stage.GetRootLayer().Save()
+    return shot_of(path, lights={"/World/Lights/Spot"})
+
+
+def test_shadow_maps_bring_the_preview_close_to_ray_traced_shadows(full_shot):
+    scene, bake = full_shot
+    truth = reference(scene, shadows=True)
+    with PreviewSession(scene, bake, shadows=True) as s:
+        mapped = s.render_level("final")
+        s.set_shadows(False)
+        unshadowed = s.render_level("final")
+    error, without = relative_error(mapped, truth), relative_error(unshadowed, truth)
+    assert error <= 0.06 and error <= 0.6 * without, (error, without)
+
+
+def test_a_small_light_over_opaque_casters_matches_ray_traced_shadows_closely(opaque_spot):
+    scene, bake = opaque_spot
+    truth = reference(scene, shadows=True)
+    with PreviewSession(scene, bake, shadows=True) as s:
+        error = relative_error(s.render_level("final"), truth)
+    assert error <= 0.01, error
+    assert relative_error(reference(scene, shadows=False), truth) > 0.05  # shadows matter here
+
+
+def test_the_coarse_level_has_no_shadows_by_default(full_shot):
+    scene, bake = full_shot
+    with PreviewSession(scene, bake, shadows=True) as s:
+        coarse = s.render_level("coarse").copy()
+        s.set_shadows(False)
+        np.testing.assert_array_equal(coarse, s.render_level("coarse"))
+        s.set_shadows(True, coarse_shadows=True)
+        assert not np.array_equal(coarse, s.render_level("coarse"))
+
+
+def test_shadow_enable_off_and_an_empty_shadow_link_cast_no_shadow(full_shot):
+    scene, bake = full_shot
+    bulb = next(li for li in scene.lights if li.path == "/World/Lights/Bulb")
+    alone = replace(scene, lights=[bulb])
+    with PreviewSession(alone, bake, shadows=False) as s:
+        unshadowed = s.render_level("final").copy()
+    with PreviewSession(alone, bake, shadows=True) as s:
+        assert not np.allclose(s.render_level("final"), unshadowed, atol=1e-4)
+        assert s.set(f"{bulb.path}.inputs:shadow:enable", False) == "light"  # not authored
+        np.testing.assert_allclose(s.render_level("final"), unshadowed, atol=1e-6)
+    unlinked = replace(bulb, shadow_link=np.zeros_like(bulb.shadow_link))
+    with PreviewSession(replace(scene, lights=[unlinked]), bake, shadows=True) as s:
+        np.testing.assert_allclose(s.render_level("final"), unshadowed, atol=1e-6)
+
+
+def test_moving_a_light_renders_its_shadow_map_again_and_no_other(full_shot):
+    scene, bake = full_shot
+    with PreviewSession(scene, bake, shadows=True) as s:
+        for level in ("coarse", "half", "pixel", "final"):
+            s.render_level(level)
+        maps = s.graph.shadow_node.runs
+        kept = set(s.graph._shadow_maps)
+        bulb = s.scene_lights["/World/Lights/Bulb"][1]
+        moved = np.array(bulb.transform)
+        moved[3, :3] += (0.3, -0.2, 0.0)
+        s.set_light_transform(bulb.path, moved)
+        for level in ("coarse", "half", "pixel", "final"):
+            s.render_level(level)
+        assert s.graph.shadow_node.runs == maps + 1
+        # The old map went once no cache held the old light any more.
+        assert len(set(s.graph._shadow_maps) - kept) == 1
+        assert len(s.graph._shadow_maps) == len(kept)
