@@ -170,7 +170,7 @@ class PreviewSession:
             background_bindings = bindings
         link = np.asarray(light.light_link, bool)
         return PreviewLight(light.path, index, bindings, None if link.all() else link, shaders,
-                            background_bindings, self._shadow_spec(light))
+                            background_bindings, self._shadow_spec(light), key)
 
     def _shadow_spec(self, light: Light) -> ShadowSpec | None:
         """How the light's shadow map is made (None: it casts none - shadows

@@ -28,6 +28,7 @@ from lightspeed.specialize.glsl_codegen import VERTEX_SHADER, GlslShader
 from lightspeed.specialize.gpu_evaluator import ChannelTextures, CompiledShader, GpuEvaluator
 
 TEXTURE, BUFFER, UNIFORMS = "texture", "buffer", "uniforms"
+SHADOW_SAMPLERS = ("u_shadow_map", "u_shadow_trans_depth", "u_shadow_trans")
 RADIANCE_WIDTH = 1024  # texels per row of a level's radiance textures
 DATA_WIDTH = 4096  # texels per row of the IFB's entry textures
 
@@ -89,10 +90,13 @@ class ShadeNode(GraphNode):
               Port("parameters", UNIFORMS), Port("light", UNIFORMS))
     outputs = (Port("radiance", TEXTURE),)
 
-    def __init__(self, name: str, gpu: GpuEvaluator, compiled: CompiledShader):
+    def __init__(self, name: str, gpu: GpuEvaluator, compiled: CompiledShader,
+                 shadow_stand_in: Any = None):
         super().__init__(name)
         self.gpu = gpu
         self.compiled = compiled
+        # A 1x1 texture bound to shadow samplers when a draw has no shadows.
+        self.shadow_stand_in = shadow_stand_in
 
     def run(self, channels: ChannelTextures, sample_list: Any, row0: int, count: int,
             target: Any, *, params: dict | None = None, light_bindings: dict | None = None,
@@ -119,12 +123,18 @@ class ShadeNode(GraphNode):
         if "u_shadow_kind" in program:  # a light shader with shadow hooks
             program["u_shadow_kind"].value = 0 if shadow is None else shadow.uniforms[
                 "u_shadow_kind"]
+            if "u_shadow_has_trans" in program:
+                program["u_shadow_has_trans"].value = 0
+            # Every shadow sampler gets a texture - the map's, or a 1x1
+            # stand-in - so the sampler state llvmpipe compiles for is the
+            # same with shadows on and off.
+            textures = shadow.textures if shadow is not None else {}
+            for sampler in SHADOW_SAMPLERS:
+                if sampler in program:
+                    unit += 1
+                    textures.get(sampler, self.shadow_stand_in).use(unit)
+                    program[sampler].value = unit
             if shadow is not None:
-                for sampler, texture in shadow.textures.items():
-                    if sampler in program:
-                        unit += 1
-                        texture.use(unit)
-                        program[sampler].value = unit
                 for name, value in shadow.uniforms.items():
                     if name in program and name != "u_shadow_kind":
                         program[name].value = value

@@ -175,6 +175,7 @@ class PreviewGraph:
         self._version = 0
         self.shade_nodes: dict[str, ShadeNode] = {}
         self.sum_node = SumNode("sum", self.ctx)
+        self._shadow_stand_in = data_texture(self.ctx, np.float32([1e30]), "f4", 1)
         self.reshaded: list[tuple[str, str, str]] = []  # (level, block, light or ambient)
         clock = time.perf_counter()
         self.channels: list[ChannelTextures] = [
@@ -184,7 +185,8 @@ class PreviewGraph:
         for i, b in enumerate(self.blocks):
             block_of[b.samples] = i
             row_of[b.samples] = np.arange(b.rows)
-        levels = build_levels(ifb.offsets, ifb.sample, ifb.weight, ifb.width, ifb.height)
+        levels = build_levels(ifb.offsets, ifb.sample, ifb.weight, ifb.width, ifb.height,
+                              np.maximum(block_of, 0))
         self.levels = {name: self._level(levels[name], block_of, row_of, resolve_mode)
                        for name in LEVELS}
         for shader in self._all_shaders():
@@ -227,8 +229,27 @@ class PreviewGraph:
         node = self.shade_nodes.get(key)
         if node is None:
             compiled = compile_sample_list(self.gpu, shader)
-            node = self.shade_nodes[key] = ShadeNode(shader.name, self.gpu, compiled)
+            node = self.shade_nodes[key] = ShadeNode(shader.name, self.gpu, compiled,
+                                                     self._shadow_stand_in)
         return node
+
+    def instantiated(self) -> dict[str, list]:
+        """The graph as it runs, in the bake's description vocabulary
+        (DESIGN.md 3.6): shade nodes per (block, variant) that occur, the
+        background's lights, shadow maps per light that casts, a resolve and
+        a display."""
+        shade = {(b.material, "ambient") for b in self.blocks if b.ambient is not None}
+        background = set()
+        for light in self.lights.values():
+            for material in light.shaders:
+                block = next(b for b in self.blocks if b.material == material)
+                if block.is_background:
+                    background.add(light.path)
+                else:
+                    shade.add((material, light.variant))
+        shadows = sorted(p for p, light in self.lights.items() if light.shadow is not None)
+        return {"shade": sorted(shade), "background": sorted(background),
+                "shadow_map": shadows, "resolve": list(LEVELS), "display": ["display"]}
 
     # ------------------------------------------------------------- state
     @_in_context
@@ -494,6 +515,7 @@ class PreviewGraph:
             for channels in self.channels:
                 channels.release()
             self.sum_node.release()
+            self._shadow_stand_in.release()
             for shadow_map in self._shadow_maps.values():
                 shadow_map.release()
             if self.shadow_node is not None:

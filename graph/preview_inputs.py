@@ -137,6 +137,7 @@ class PreviewLight:
     shaders: dict[str, GlslShader]  # block material -> shader
     background_bindings: dict[str, Any] | None = None  # a dome's, for the background block
     shadow: ShadowSpec | None = None  # None: no shadow map (shadows off, or a dome)
+    variant: str = ""  # the light variant key its shaders were generated for
 
     @cached_property
     def content_hash(self) -> str:

@@ -6,8 +6,9 @@ what its light sees, rendered from the bake's shadow geometry (world-space
 triangles in render space, with the prim id of each):
 
 * a local light (sphere, rect, disk, cylinder) - a *cube atlas*: six 90-degree
-  faces around the light's centre side by side in one R32F texture, each
-  texel the distance from the centre to the nearest caster;
+  faces around the light's centre side by side in one R32F texture (eight
+  slots wide, a power of two), each texel the distance from the centre to
+  the nearest caster;
 * a distant light - an *orthographic* map along the light's direction,
   fitted to the shading samples the camera sees (what is not seen needs no
   shadow) and deep enough for every caster in front of them.
@@ -166,7 +167,9 @@ class ShadowMapNode(GraphNode):
         vao, count = self._vertex_array(spec.caster_mask)
         tvao, tcount = self._translucent_array(spec.caster_mask)
         size = CUBE_FACE_SIZE if spec.kind == "cube" else ORTHO_SIZE
-        shape = (6 * size, size) if spec.kind == "cube" else (size, size)
+        # Eight face slots (six used): power-of-two sides like every other
+        # texture a shader reads, so llvmpipe keeps one compiled variant.
+        shape = (8 * size, size) if spec.kind == "cube" else (size, size)
         program = self.program
         if spec.kind == "cube":
             near = max(1e-4 * self.scene_size, 1e-5)

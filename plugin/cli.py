@@ -194,6 +194,8 @@ def build_parser() -> argparse.ArgumentParser:
     preview.add_argument("--set", action="append", default=[], metavar="PATH.ATTR=VALUE",
                          help="an edit before the image, e.g. "
                               "/World/Lights/Key.inputs:intensity=5 (repeatable, in order)")
+    preview.add_argument("--shadows", choices=("on", "off"), default="on",
+                         help="shadow maps (default on; never at the coarse level)")
     preview.add_argument("--level", choices=("coarse", "half", "pixel", "final"),
                          default="final", help="refinement level of the image (default final)")
     preview.add_argument("--out", help="EXR to write (default: <stage name>.preview.exr here)")

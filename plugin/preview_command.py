@@ -86,7 +86,8 @@ def open_preview(args, diagnostics: Diagnostics, progress: Callable,
     report["seconds"]["bake"] = time.perf_counter() - clock
     clock = time.perf_counter()
     progress("compiling shaders", 0.0)
-    session = PreviewSession(scene, bake, diagnostics=diagnostics)
+    session = PreviewSession(scene, bake, diagnostics=diagnostics,
+                             shadows=getattr(args, "shadows", "on") != "off")
     progress("compiling shaders", 1.0)
     report["seconds"]["open"] = time.perf_counter() - clock
     report["gl_renderer"] = session.graph.renderer

@@ -98,3 +98,13 @@ def test_a_malformed_edit_is_refused_before_anything_runs(capsys, shot):
 def test_edit_values_parse_as_json_numbers_lists_or_text(text, value):
     path, parsed = parse_edit(text)
     assert path == text.split("=")[0] and parsed == value
+
+
+def test_shadows_off_gives_a_brighter_image_than_shadows_on(capsys, shot, tmp_path):
+    def mean(flag):
+        out = tmp_path / f"shadows_{flag}.exr"
+        assert main(["preview", str(shot), "--samples", "2", "--shadows", flag,
+                     "--out", str(out)]) == 0
+        return read_exr_parts(str(out))["beauty"]["G"].mean()
+    capsys.readouterr()
+    assert mean("off") > mean("on")

@@ -264,3 +264,16 @@ def test_a_graph_attached_to_a_hosts_context_leaves_it_alive(shot):
         assert np.isfinite(image).all()
     finally:
         host.release()
+
+
+def test_the_running_graph_is_the_one_the_bake_described(shot, session):
+    _, bake, _ = shot
+    described = bake.graph["nodes"]
+    running = session.graph.instantiated()
+    shade = sorted((n["block"], v) for n in described if n["kind"] == "shade"
+                   for v in n["variants"])
+    assert running["shade"] == shade
+    assert running["shadow_map"] == sorted(n["light"] for n in described
+                                           if n["kind"] == "shadow_map")
+    assert running["background"] == [light for n in described if n["kind"] == "background"
+                                     for light in n["lights"]]
