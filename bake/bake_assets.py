@@ -16,7 +16,8 @@ DESIGN.md section 3.5.  Beside ``/dir/shot.usda`` a bake writes
                     rows laid out in a 2D image ``IMAGE_WIDTH`` wide (row r
                     at pixel r, zero padded), channels ``sample`` and
                     ``primId`` (UINT, int32 bits), float slots ``f000``...
-                    (FLOAT) and int slots ``i000``... (UINT); the header
+                    (FLOAT), int slots ``i000``... (UINT) and, with a dome
+                    that casts shadows, ``domeVisibility`` (FLOAT); the header
                     carries the material, the row count, the channel layout
                     and the compression record as JSON;
   - ``ifb.exr``     part ``pixels`` (flat: ``alpha``, ``depth`` FLOAT,
@@ -320,6 +321,9 @@ def _write_dfb(dfb: DeepFramebuffer, path: str) -> None:
             channels[f"f{s:03d}"] = _table_image(floats[:, s], rows)
         for s in range(layout.int_slots):
             channels[f"i{s:03d}"] = _table_image(ints[:, s], rows)
+        if block.dome_visibility is not None:
+            channels["domeVisibility"] = _table_image(
+                np.ascontiguousarray(block.dome_visibility, np.float32), rows)
         header = _flat_header(block=b, blocks=len(dfb.blocks), sampleCount=int(dfb.sample_count),
                               material=block.material, rows=rows,
                               layout=_dumps(_layout_to_json(layout)),
@@ -348,8 +352,11 @@ def _read_dfb(path: str) -> DeepFramebuffer:
             floats = _slot_columns(channels, "f", layout.float_slots, np.float32, rows, path)
             ints = _slot_columns(channels, "i", layout.int_slots, np.uint32, rows, path)
             compression = _loads(_header_str(header, "compression", path), path, tagged=True)
+            visibility = (_table_column(channels, "domeVisibility", np.float32, rows, path)
+                          if "domeVisibility" in channels else None)
             by_index[b] = DeepFramebufferBlock(_header_str(header, "material", path), samples,
-                                               prim_id, layout, floats, ints, compression)
+                                               prim_id, layout, floats, ints, compression,
+                                               visibility)
         if sorted(by_index) != list(range(count)):
             raise LightspeedError(f"bake asset is corrupt: expected {count} deep framebuffer "
                                   "blocks; re-bake", where=path)

@@ -22,7 +22,7 @@ the same shading samples with the full programs - the oracle of the preview.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -41,6 +41,7 @@ from .deep_framebuffer import BACKGROUND, DeepFramebuffer, DeepFramebufferBlock
 from .hit_shading import HitShading
 from .indirect_framebuffer import CulledSamples, build_indirect_framebuffer
 from .ray_tracer import RayTracer
+from .reference_render import _install_shadow_queries
 from .scene import Scene
 from .shading_samples import ShadingSamples, group_shading_samples, reference_bucket
 from .shadow_geometry import ShadowGeometry
@@ -139,6 +140,16 @@ def bake_shot(scene: Scene, settings: BakeSettings = BakeSettings(),
         material_bakes.append(_bake_material(programs, ids, kept.representative[ids], hits,
                                              shading, settings, diagnostics))
         report("deep framebuffer", len(material_bakes) / len(shading.material_list))
+    domes = [i for i, light in enumerate(scene.lights)
+             if light.type == "dome" and light.param("shadow:enable", True)]
+    if domes:
+        # Ray-cast queries on a copy: the programs run later on the bake's
+        # own services (the CPU preview) stay unshadowed, as documented.
+        tracing = replace(services)
+        _install_shadow_queries(tracing, scene, tracer, shading)
+        for material in material_bakes:
+            material.block.dome_visibility = _dome_visibility(material, hits, shading,
+                                                              tracing, domes[0])
     background_samples = np.arange(kept.surface_count, kept.count, dtype=np.int64)
     background_directions = hits.rays.directions[kept.background_representative]
     blocks = [m.block for m in material_bakes]
@@ -213,6 +224,42 @@ def _bake_material(programs: MaterialPrograms, ids: np.ndarray, representative: 
     block = DeepFramebufferBlock(programs.path, ids.astype(np.int32), prim_id, compressed.layout,
                                  floats, ints, stats.as_dict())
     return MaterialBake(programs.path, programs, compressed, block, representative)
+
+
+DOME_VISIBILITY_RAYS = 16
+
+
+def _dome_visibility(material: "MaterialBake", hits: HitLists, shading: HitShading,
+                     services: ShadingServices, dome_index: int) -> np.ndarray:
+    """Per shading sample, the cosine-weighted fraction of the hemisphere
+    around its (viewer-facing) normal that the dome's shadow rays reach -
+    the occlusion the preview's dome applies, since no shadow map can hold
+    a light from every direction (paper 6.1 leaves environment shadows out)."""
+    out = np.empty(material.block.rows, np.float32)
+    u = (np.arange(DOME_VISIBILITY_RAYS) + 0.5) / DOME_VISIBILITY_RAYS  # stratified in u
+    golden = np.mod(np.arange(DOME_VISIBILITY_RAYS) * 0.6180339887, 1.0)
+    for start in range(0, material.block.rows, SHADING_BATCH):
+        rows = material.representative[start:start + SHADING_BATCH]
+        points = shading.shading_points(hits.surface_hits(rows))
+        p = points.global_value("P")
+        n = points.global_value("N")
+        facing = np.where(np.sum(n * points.global_value("I"), axis=1) > 0, -1.0, 1.0)
+        n = (n * facing[:, None]).astype(np.float64)
+        t = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+        t = np.cross(n, t)
+        t /= np.linalg.norm(t, axis=1, keepdims=True)
+        b = np.cross(n, t)
+        # A per-sample rotation of the pattern (from its seed) decorrelates
+        # neighbours; cosine-weighted directions (Malley).
+        spin = (np.asarray(points.global_value("seed"), np.int64) % 9973) / 9973.0
+        visible = np.zeros(len(rows), np.float64)
+        for k in range(DOME_VISIBILITY_RAYS):
+            r, phi = np.sqrt(u[k]), 2.0 * np.pi * np.mod(golden[k] + spin, 1.0)
+            d = (t * (r * np.cos(phi))[:, None] + b * (r * np.sin(phi))[:, None]
+                 + n * np.sqrt(max(1.0 - u[k], 0.0)))
+            visible += services.shadow_dir(points, p, d.astype(np.float32), dome_index)
+        out[start:start + len(rows)] = visible / DOME_VISIBILITY_RAYS
+    return out
 
 
 def _background_block(ids: np.ndarray, directions: np.ndarray) -> DeepFramebufferBlock:

@@ -37,6 +37,10 @@ class DeepFramebufferBlock:
     floats: np.ndarray  # (rows, layout.float_slots) float32
     ints: np.ndarray  # (rows, layout.int_slots) uint32
     compression: dict = field(default_factory=dict)  # dynamic/varying/unique scalars, literals
+    # (rows,) float32: how much of the hemisphere around each sample's normal
+    # is open to the dome (cosine-weighted, ray-cast at bake time); None
+    # without a dome that casts shadows.  The preview's dome has no map.
+    dome_visibility: np.ndarray | None = None
 
     @property
     def rows(self) -> int:

@@ -118,7 +118,7 @@ class PreviewSession:
         defaults = {uniform: specialized.dynamic.params[uniform].default
                     for uniform in paths.values()}
         return ShadingBlock(block.material, block.samples, block.floats, block.ints, ambient,
-                            defaults)
+                            defaults, dome_visibility=block.dome_visibility)
 
     def _lowered(self) -> dict:
         if not hasattr(self, "_lowered_materials"):
@@ -173,10 +173,13 @@ class PreviewSession:
                             background_bindings, self._shadow_spec(light), key)
 
     def _shadow_spec(self, light: Light) -> ShadowSpec | None:
-        """How the light's shadow map is made (None: it casts none - shadows
-        disabled, or a dome, whose occlusion a map cannot hold)."""
-        if light.type == "dome" or not light.param("shadow:enable", True):
+        """How the light's shadow map is made (None: it casts none).  A
+        dome's occlusion no map can hold: the bake ray-cast it per sample."""
+        if not light.param("shadow:enable", True):
             return None
+        if light.type == "dome":
+            baked = any(b.dome_visibility is not None for b in self.bake.dfb.blocks)
+            return ShadowSpec("dome", np.zeros(3), np.zeros(3), 0.0) if baked else None
         m = np.asarray(light.transform, np.float64)
         scale = float(np.mean(np.linalg.norm(m[:3, :3], axis=1)))
         mask = np.asarray(light.shadow_link, bool)

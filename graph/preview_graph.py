@@ -191,6 +191,19 @@ class PreviewGraph:
                        for name in LEVELS}
         for shader in self._all_shaders():
             self._node(shader)
+        # Per block, the baked dome visibility as a texture laid out like
+        # its channels (texel of row r = (r % width, r // width)).
+        self._dome_maps = []
+        for b, channels in zip(self.blocks, self.channels):
+            if b.dome_visibility is None:
+                self._dome_maps.append(None)
+                continue
+            data = np.zeros(channels.width * channels.height, np.float32)
+            data[:b.rows] = b.dome_visibility
+            tex = self.ctx.texture((channels.width, channels.height), 1, data.tobytes(),
+                                   dtype="f4")
+            self._dome_maps.append(ShadowMap({"u_shadow_map": tex}, "dome",
+                                             {"u_shadow_kind": 3}))
         self._display: DisplayTransform | None = None
         self._display_key: tuple = ()
         self.setup_seconds = time.perf_counter() - clock
@@ -247,7 +260,8 @@ class PreviewGraph:
                     background.add(light.path)
                 else:
                     shade.add((material, light.variant))
-        shadows = sorted(p for p, light in self.lights.items() if light.shadow is not None)
+        shadows = sorted(p for p, light in self.lights.items()
+                         if light.shadow is not None and light.shadow.kind != "dome")
         return {"shade": sorted(shade), "background": sorted(background),
                 "shadow_map": shadows, "resolve": list(LEVELS), "display": ["display"]}
 
@@ -292,12 +306,15 @@ class PreviewGraph:
             lv.cache = LevelCache(self.ctx, size)
         self._version += 1
 
-    def _shadow_for(self, level: str, light: PreviewLight):
-        """The light's shadow map at this level, rendered on first use; None
-        when the light has none or shadows are off here."""
+    def _shadow_for(self, level: str, light: PreviewLight, block: int):
+        """The light's shadow map at this level, rendered on first use (a
+        dome's: the block's baked visibility); None when the light has none
+        or shadows are off here."""
         if light.shadow is None or self.shadow_node is None or not self.shadows or (
                 level == LEVELS[0] and not self.coarse_shadows):
             return None
+        if light.shadow.kind == "dome":
+            return self._dome_maps[block]
         key = light.shadow.key
         if key not in self._shadow_maps:
             self._shadow_maps[key] = self.shadow_node.render(light.shadow)
@@ -315,7 +332,7 @@ class PreviewGraph:
         for light in states:
             if light.shadow is not None:
                 used.add(light.shadow.key)
-        for key in [k for k in self._shadow_maps if k not in used]:
+        for key in [k for k in self._shadow_maps if k not in used and k != "dome"]:
             self._shadow_maps.pop(key).release()
 
     def set_exposure(self, exposure: float) -> None:
@@ -498,7 +515,7 @@ class PreviewGraph:
             kwargs = {"params": block.parameters, "light_bindings": light.bindings,
                       "light_link": light.link, "light_index": light.index}
         self._node(shader).run(self.channels[i], sample_list, row0, count, target,
-                               subtract=subtract, shadow=self._shadow_for(name, light),
+                               subtract=subtract, shadow=self._shadow_for(name, light, i),
                                **kwargs)
         self.reshaded.append((name, block.material, light.path))
 
@@ -516,6 +533,9 @@ class PreviewGraph:
                 channels.release()
             self.sum_node.release()
             self._shadow_stand_in.release()
+            for dome_map in self._dome_maps:
+                if dome_map is not None:
+                    dome_map.release()
             for shadow_map in self._shadow_maps.values():
                 shadow_map.release()
             if self.shadow_node is not None:

@@ -79,6 +79,7 @@ class ShadingBlock:
     ambient: GlslShader | None
     parameters: dict[str, Any] = field(default_factory=dict)
     is_background: bool = False
+    dome_visibility: np.ndarray | None = None  # (rows,) baked sky visibility
 
     @property
     def rows(self) -> int:
@@ -104,10 +105,11 @@ class ShadowCasters:
 @dataclass
 class ShadowSpec:
     """How a light casts shadows: a ``cube`` map around ``center`` (local
-    lights; ``size`` the light's radius) or an ``ortho`` map along
+    lights; ``size`` the light's radius), an ``ortho`` map along
     ``direction`` (distant lights; ``size`` the penumbra per unit of depth,
-    2 tan of half the angle); ``caster_mask`` by prim id from shadowLink
-    (None: every prim casts)."""
+    2 tan of half the angle), or ``dome``: each sample's visibility baked
+    into its block; ``caster_mask`` by prim id from shadowLink (None: every
+    prim casts)."""
 
     kind: str
     center: np.ndarray

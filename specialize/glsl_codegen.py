@@ -1294,6 +1294,7 @@ SAMPLE_LIST_UNIFORMS = [
     "uniform int u_row0;                // first target row of this block's list",
     "uniform int u_channel_width;       // texels per row of the channel textures",
     "uniform float u_output_scale;      // -1 takes a contribution away (additive blending)",
+    "ivec2 ls_sample_texel;             // the sample's texel, for per-sample host tables",
     "#endif",
 ]
 SAMPLE_INDEXING = [
@@ -1303,6 +1304,7 @@ SAMPLE_INDEXING = [
     "    if (ls_j < 0 || ls_j >= u_count) discard;",
     "    int ls_row = int(texelFetch(u_sample_list, ivec2(ls_j % u_width, ls_j / u_width), 0).r);",
     "    ivec2 ls_texel = ivec2(ls_row % u_channel_width, ls_row / u_channel_width);",
+    "    ls_sample_texel = ls_texel;",
     "#else",
     "    ivec2 ls_texel = ivec2(gl_FragCoord.xy);",
     "    if (ls_texel.y * u_width + ls_texel.x >= u_count) discard;",

@@ -234,13 +234,15 @@ _SHADOW = """// SHADOW HOOKS (paper 6.1).  A full shader (the interpreter's orac
 // without a shadow query (ShadingServices.shadow = None).  In the preview's
 // sample-list mode the host binds the light's shadow map: a cube atlas of
 // distances from the light's centre (six faces side by side) for local
-// lights, an orthographic map of depths along the light for distant ones.
+// lights, an orthographic map of depths along the light for distant ones,
+// and for a dome each sample's visibility of the sky, ray-cast at bake time.
 // Lookups are percentage-closer with a blocker search (PCSS): the penumbra
 // widens with the light's size and the receiver's distance behind the
 // blocker, so area lights cast soft shadows.  The visibility depends on the
 // point only, so it is computed once for all of a light's samples there.
 #ifdef LS_SAMPLE_LIST
-uniform int u_shadow_kind;          // 0 none, 1 cube atlas, 2 orthographic
+uniform int u_shadow_kind;          // 0 none, 1 cube atlas, 2 orthographic, 3 dome
+                                    // (u_shadow_map: each sample's baked visibility)
 uniform sampler2D u_shadow_map;
 uniform vec3 u_shadow_center;       // cube: the light's centre
 uniform vec3 u_shadow_f;            // ortho frame: along the light, right, up
@@ -334,6 +336,7 @@ float ls_shadow_lookup(vec3 p) {
 }
 float ls_shadow_visibility(vec3 p) {
     if (u_shadow_kind == 0) return 1.0;
+    if (u_shadow_kind == 3) return texelFetch(u_shadow_map, ls_sample_texel, 0).r;
     if (p != ls_sh_last_p) { ls_sh_last_p = p; ls_sh_last_v = ls_shadow_lookup(p); }
     return ls_sh_last_v;
 }

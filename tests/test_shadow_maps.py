@@ -4,12 +4,15 @@ DESIGN.md section 5, step 4: shadow maps are an approximation, so their
 error is measured and bounded, not asserted to be zero.  The bounds:
 
 * the whole preview shot - six local and distant lights over three
-  semi-transparent panes, a transparent sphere and a metal ball, plus a dome
-  whose occlusion no map holds - keeps the mean error at most 6% of the mean
-  brightness (measured 4.8%) and at most 60% of what leaving shadows out
-  costs (measured 47%): the rest is the dome's missing occlusion,
-  transparent receivers dimmed by their own transmittance, and one
-  visibility per point where the reference casts a ray per light sample;
+  semi-transparent panes, a transparent sphere and a metal ball, and a dome
+  whose occlusion the bake ray-casts per sample - keeps the mean error at
+  most 4% of the mean brightness (measured 2.9%) and at most 40% of what
+  leaving shadows out costs (measured 28%): what remains is transparent
+  receivers dimmed by their own transmittance, one visibility per point
+  where the reference casts a ray per light sample (a long tube light is the
+  worst case), and the dome's visibility being one number per sample rather
+  than one per direction;
+* the dome alone keeps it within 5% (measured 2.9%, against 9% without);
 * a small light over opaque casters - where a map is exact but for its
   texel size and the filter - keeps it within 1% (measured 0.5%).
 """
@@ -78,7 +81,19 @@ def test_shadow_maps_bring_the_preview_close_to_ray_traced_shadows(full_shot):
         s.set_shadows(False)
         unshadowed = s.render_level("final")
     error, without = relative_error(mapped, truth), relative_error(unshadowed, truth)
-    assert error <= 0.06 and error <= 0.6 * without, (error, without)
+    assert error <= 0.04 and error <= 0.4 * without, (error, without)
+
+
+def test_the_dome_is_occluded_by_its_baked_visibility(full_shot):
+    scene, bake = full_shot
+    dome = replace(scene, lights=[li for li in scene.lights if li.type == "dome"])
+    truth = reference(dome, shadows=True)
+    with PreviewSession(dome, bake, shadows=True) as s:
+        error = relative_error(s.render_level("final"), truth)
+    without = relative_error(reference(dome, shadows=False), truth)
+    assert error <= 0.05 and error < 0.5 * without, (error, without)
+    assert all(b.dome_visibility is not None for b in bake.dfb.blocks
+               if b.material != "<background>")
 
 
 def test_a_small_light_over_opaque_casters_matches_ray_traced_shadows_closely(opaque_spot):
