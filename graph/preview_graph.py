@@ -310,11 +310,13 @@ class PreviewGraph:
         """The light's shadow map at this level, rendered on first use (a
         dome's: the block's baked visibility); None when the light has none
         or shadows are off here."""
-        if light.shadow is None or self.shadow_node is None or not self.shadows or (
-                level == LEVELS[0] and not self.coarse_shadows):
+        if light.shadow is None or self.shadow_node is None or not self.shadows:
             return None
         if light.shadow.kind == "dome":
+            # Baked: a texture read, so even the coarse level keeps it.
             return self._dome_maps[block]
+        if level == LEVELS[0] and not self.coarse_shadows:
+            return None
         key = light.shadow.key
         if key not in self._shadow_maps:
             self._shadow_maps[key] = self.shadow_node.render(light.shadow)

@@ -332,7 +332,8 @@ def cmd_demo(args, diagnostics: Diagnostics, progress: Progress) -> dict:
                            os.path.join(args.out, "shot.exr"), os.path.join(args.out, "shot.png"))
     result["outputs"].insert(0, os.path.abspath(shot))
     if not args.no_preview:
-        from lightspeed.preview_command import DEMO_EDITABLE, open_preview, scripted_session
+        from lightspeed.preview_command import (DEMO_EDITABLE, open_preview, preview_summary,
+                                                scripted_session)
 
         args.stage, args.shading_rate = str(shot), 1.0
         session, report = open_preview(args, diagnostics, progress, _sync_shot, DEMO_EDITABLE)
@@ -341,6 +342,7 @@ def cmd_demo(args, diagnostics: Diagnostics, progress: Progress) -> dict:
         report["reference_seconds"] = result.get("stats", {}).get("seconds")
         result["preview"] = report
         result["outputs"] += [e["png"] for e in report["edits"]]
+        result["_text"] = preview_summary(report)
     return result
 
 

@@ -165,7 +165,7 @@ def cmd_preview(args, diagnostics: Diagnostics, progress: Callable, sync: Callab
                     "level": args.level, "edits": json.dumps([t for t in args.set])}
         report["outputs"] = write_preview(session, args.level, image, exr, png, args, metadata)
         report["level"] = args.level
-    report["_text"] = _summary(report)
+    report["_text"] = preview_summary(report)
     return report
 
 
@@ -207,7 +207,8 @@ def scripted_session(session, out_dir: str, args, diagnostics: Diagnostics) -> d
     return report
 
 
-def _summary(report: dict) -> str:
+def preview_summary(report: dict) -> str:
+    """Per-level seconds of the first image and of each edit."""
     lines = [f"preview {report['bake']} on {report['gl_renderer']}",
              "  opened in {:.2f} s (bake {:.2f} s)".format(report["seconds"]["open"],
                                                            report["seconds"]["bake"]),

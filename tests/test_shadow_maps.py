@@ -105,9 +105,16 @@ def test_a_small_light_over_opaque_casters_matches_ray_traced_shadows_closely(op
     assert relative_error(reference(scene, shadows=False), truth) > 0.05  # shadows matter here
 
 
-def test_the_coarse_level_has_no_shadows_by_default(full_shot):
+def test_the_coarse_level_has_no_shadow_maps_by_default_but_keeps_the_dome_occlusion(
+        full_shot):
     scene, bake = full_shot
-    with PreviewSession(scene, bake, shadows=True) as s:
+    dome = replace(scene, lights=[li for li in scene.lights if li.type == "dome"])
+    with PreviewSession(dome, bake, shadows=True) as s:
+        occluded = s.render_level("coarse").copy()
+        s.set_shadows(False)
+        assert occluded[..., :3].mean() < s.render_level("coarse")[..., :3].mean()
+    local = replace(scene, lights=[li for li in scene.lights if li.type != "dome"])
+    with PreviewSession(local, bake, shadows=True) as s:
         coarse = s.render_level("coarse").copy()
         s.set_shadows(False)
         np.testing.assert_array_equal(coarse, s.render_level("coarse"))
@@ -147,3 +154,14 @@ def test_moving_a_light_renders_its_shadow_map_again_and_no_other(full_shot):
         # The old map went once no cache held the old light any more.
         assert len(set(s.graph._shadow_maps) - kept) == 1
         assert len(s.graph._shadow_maps) == len(kept)
+
+
+def test_without_shadows_the_preview_is_the_reference_render_without_shadows(full_shot):
+    """Oracle step 3 end to end: GPU preview at the final level against the
+    reference renderer over the same samples (shading rate one sample
+    spacing), every light type, blur, defocus and transparency."""
+    scene, bake = full_shot
+    with PreviewSession(scene, bake, shadows=False) as s:
+        preview = s.render_level("final")
+    truth = reference(scene, shadows=False)
+    np.testing.assert_allclose(preview, truth, atol=2e-5, rtol=1e-5)
