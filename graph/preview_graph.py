@@ -10,6 +10,9 @@ passes).  `PreviewGraph` owns the GL resources of one bake:
   block's samples that the level's entries reference, packed row-aligned
   into the level's radiance textures - its `ResolveNode`, and its
   `LevelCache`, the light cache of paper 5.3;
+* per light that casts shadows, its shadow map (`shadow_maps.py`), rendered
+  when first needed and again only when the light's shadow state changes;
+  per block, the dome's baked occlusion;
 * the display transform (`display_transform.py`) for what a viewport shows.
 
 A host sets state - `set_light`, `remove_light`, `set_material_parameters` -

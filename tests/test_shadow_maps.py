@@ -165,3 +165,22 @@ def test_without_shadows_the_preview_is_the_reference_render_without_shadows(ful
         preview = s.render_level("final")
     truth = reference(scene, shadows=False)
     np.testing.assert_allclose(preview, truth, atol=2e-5, rtol=1e-5)
+
+
+def test_a_white_shadow_colour_undoes_the_shadow(full_shot):
+    """UsdLux's shadow:color tints the occluded part, Cl * mix(color, 1, T):
+    white makes the shadow map's T irrelevant, so the image is unshadowed."""
+    scene, bake = full_shot
+    bulb = next(li for li in scene.lights if li.path == "/World/Lights/Bulb")
+    alone = replace(scene, lights=[bulb])
+    with PreviewSession(alone, bake, shadows=False) as s:
+        unshadowed = s.render_level("final").copy()
+    with PreviewSession(alone, bake, shadows=True) as s:
+        shadowed = s.render_level("final").copy()
+        s.set(f"{bulb.path}.inputs:shadow:color", (1.0, 1.0, 1.0))
+        np.testing.assert_allclose(s.render_level("final"), unshadowed, atol=1e-6)
+        s.set(f"{bulb.path}.inputs:shadow:color", (1.0, 0.0, 0.0))
+        tinted = s.render_level("final")
+    # Red shadows: red as if unshadowed, green and blue as the black shadow.
+    np.testing.assert_allclose(tinted[..., 0], unshadowed[..., 0], atol=1e-6)
+    np.testing.assert_allclose(tinted[..., 1:3], shadowed[..., 1:3], atol=1e-6)
