@@ -17,6 +17,10 @@ is translated whole, paper 3.2.3) into one GLSL 4.30 fragment shader:
 * the light loop calls ``ls_light(k, ...)`` for k = 0 .. K-1 with K the
   light's sample count (a compile-time constant; small K is unrolled), only
   on fragments whose prim id the light-link texture marks as lit;
+* the surface is a function ``ls_surface(lit)``: a light's shader returns
+  ``ls_surface(true) - ls_surface(false)`` - the surface lit minus unlit, as
+  the reference defines a light's contribution - so the unlit term (emission)
+  comes from the light-independent shader alone;
 * a pure sub-expression of parameters and constants only ("uniform") is not
   computed per sample: it becomes one uniform ``u_fold<k>`` /
   ``u_light_fold<k>`` that the host evaluates with builtins.py - the very code
@@ -773,7 +777,7 @@ class _ShaderBuilder:
         if self.light is None:
             em.line("// light loop: no light bound (the light-independent term)")
             return
-        em.line("if (ls_linked) {")
+        em.line("if (ls_lit) {")
         em.depth += 1
         em.in_light_loop += 1
         call = "ls_light({k}, lv_L, lv_Cl, lv_light_diffuse, lv_light_specular);"
@@ -1407,9 +1411,11 @@ def generate_shader(dynamic: Program, light: Any, layout: ChannelLayout, *, name
     header = [
         "#version 430 core",
         f"// Lightspeed dynamic shader: {sb.name}",
+        # The light's type, not its path: every light of a variant shares
+        # this source (one compiled program; a bake's stored copy matches).
         f"// surface {dynamic.source or dynamic.name}; light "
-        + (f"{getattr(light, 'path', '?')} ({getattr(light, 'type', '?')}), "
-           f"{sb.light_samples} samples" if light is not None else "none (light-independent term)"),
+        + (f"of type {getattr(light, 'type', '?')}, {sb.light_samples} samples"
+           if light is not None else "none (light-independent term)"),
         "layout(location = 0) out vec4 ls_color;",
         "uniform int u_count;   // shading samples",
         "uniform int u_width;   // texels per row of the channel textures and the target",
@@ -1444,20 +1450,32 @@ def generate_shader(dynamic: Program, light: Any, layout: ChannelLayout, *, name
              for t in sorted(sb.int_textures)]
     body += ["    " + line for line in channel_inits + linked_code]
     if light is not None:
-        body += ["    vec3 lv_L = vec3(0.0);", "    vec3 lv_Cl = vec3(0.0);",
-                 "    float lv_light_diffuse = 0.0;", "    float lv_light_specular = 0.0;"]
-    body += ["    vec3 o_Ci = vec3(0.0);"] + ["    " + d for d in main.declarations()]
-    body += main.lines
+        # One light's contribution is the surface lit minus the surface unlit
+        # - the reference's per-light definition - so emission and ambient
+        # terms, which every light variant's program also computes, cancel
+        # instead of being summed once per light.
+        body += ["    vec3 o_Ci = ls_linked ? ls_surface(true) - ls_surface(false) "
+                 ": vec3(0.0);"]
+    else:
+        body += ["    vec3 o_Ci = ls_surface(false);"]
     body += ["#ifdef LS_SAMPLE_LIST",
              "    ls_color = vec4(ls_finite(o_Ci) * u_output_scale, 1.0);",
              "#else",
              "    ls_color = vec4(ls_finite(o_Ci), 1.0);",
              "#endif", "}"]
 
+    surface = ["// The surface; with ls_lit false its light loop is skipped (the unlit term).",
+               "vec3 ls_surface(bool ls_lit) {"]
+    if light is not None:
+        surface += ["    vec3 lv_L = vec3(0.0);", "    vec3 lv_Cl = vec3(0.0);",
+                    "    float lv_light_diffuse = 0.0;", "    float lv_light_specular = 0.0;"]
+    surface += ["    vec3 o_Ci = vec3(0.0);"] + ["    " + d for d in main.declarations()]
+    surface += main.lines + ["    return o_Ci;", "}"]
+
     sections = [
         "\n".join(header), library, "\n\n".join(resource_sources),
         "// Deep-framebuffer channels, read once per sample.\n" + "\n".join(channel_decls),
-        "\n".join(light_fn), "\n".join(body)]
+        "\n".join(light_fn), "\n".join(surface), "\n".join(body)]
     source = "\n\n".join(s for s in sections if s.strip()) + "\n"
     stats = ShaderStats(len(source.encode()), source.count("\n"), sb.ir_ops, sb.folded_ops,
                         sb.channel_slots, sb.light_samples, bool(sb.unrolled_light))

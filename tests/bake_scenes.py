@@ -94,11 +94,14 @@ def oracle_shot(directory: Path, *, resolution=RESOLUTION) -> Path:
 def preview_shot(directory: Path, *, resolution=RESOLUTION) -> Path:
     """The oracle shot with every UsdLux type lighting it: a disk, a
     cylinder and a spot (a shaped sphere) join its sphere, rect, distant
-    and dome lights."""
-    from pxr import Usd
+    and dome lights.  The first pane glows faintly, so the shot has an unlit
+    term that the preview must count once, not once per light."""
+    from pxr import Gf, Sdf, Usd, UsdShade
 
     path = oracle_shot(directory, resolution=resolution)
     stage = Usd.Stage.Open(str(path))
+    pane = UsdShade.Shader.Get(stage, "/World/Looks/Pane0/Surface")
+    pane.CreateInput("emissiveColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(0.06, 0.03, 0.0))
     add_light(stage, "disk", "/World/Lights/Disk", translate=(0.5, -1.5, 2.0),
               rotate_xyz=(-30.0, 0.0, 0.0), intensity=6.0, radius=0.4)
     add_light(stage, "cylinder", "/World/Lights/Tube", translate=(-0.5, 1.5, 1.5),

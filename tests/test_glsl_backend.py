@@ -764,14 +764,30 @@ def _assert_shading_close(got, want, what):
 
 @pytest.mark.parametrize("case", list(LIGHT_CASES))
 def test_one_light_matches_the_interpreter(gpu, scene, unlit, files, case):
-    """GLSL(light) - GLSL(no light) == numpy(only that light) - numpy(no light)."""
+    """GLSL(light) == numpy(only that light) - numpy(no light): a light's shader
+    is its contribution alone."""
     lp = _lower(case, files)
     got = run_gpu(gpu, SURFACE, scene.layout, scene.channels, scene.n, light=lp,
                   services=scene.services, light_index=2)
     want = run_numpy(SURFACE, scene.channels, scene.n, globals_=scene.globals,
                      services=scene.services,
                      lights=[LightInstance(lp.program, lp.bindings, lp.samples, 2)])
-    _assert_shading_close(got - unlit[0], want - unlit[1], case)
+    _assert_shading_close(got, want - unlit[1], case)
+
+
+def test_the_unlit_term_plus_each_light_is_the_surface_under_all_lights(gpu, scene, unlit,
+                                                                       files):
+    """The preview sums one unlit pass and one pass per light, so a light's
+    shader must not repeat the unlit term (here a 0.01/0.02 ambient)."""
+    lights = [_lower(case, files) for case in ("disk-ies", "dome")]
+    got = unlit[0] + sum(run_gpu(gpu, SURFACE, scene.layout, scene.channels, scene.n,
+                                 light=lp, services=scene.services, light_index=i)
+                         for i, lp in enumerate(lights))
+    want = run_numpy(SURFACE, scene.channels, scene.n, globals_=scene.globals,
+                     services=scene.services,
+                     lights=[LightInstance(lp.program, lp.bindings, lp.samples, i)
+                             for i, lp in enumerate(lights)])
+    _assert_shading_close(got, want, "unlit + disk + dome")
 
 
 @pytest.mark.parametrize("case", ["sphere-point-temperature-exposure", "disk-ies",
@@ -786,7 +802,7 @@ def test_uniform_expressions_folded_on_the_host_or_computed_in_glsl_agree(gpu, s
                      lights=[LightInstance(lp.program, lp.bindings, lp.samples, 0)]) - unlit[1]
     for fold in (True, False):
         got = run_gpu(gpu, SURFACE, scene.layout, scene.channels, scene.n, light=lp,
-                      services=scene.services, fold_uniforms=fold) - unlit[0]
+                      services=scene.services, fold_uniforms=fold)
         _assert_shading_close(got, want, f"{case} fold={fold}")
     folded = generate_shader(SURFACE, lp, scene.layout, services=scene.services)
     plain = generate_shader(SURFACE, lp, scene.layout, services=scene.services,
@@ -839,7 +855,7 @@ def test_light_samples_rolled_or_unrolled_agree(gpu, scene, unlit, files, unroll
     want = run_numpy(SURFACE, scene.channels, scene.n, globals_=scene.globals,
                      services=scene.services,
                      lights=[LightInstance(lp.program, lp.bindings, lp.samples, 0)])
-    _assert_shading_close(got - unlit[0], want - unlit[1], f"unroll {unroll_limit}")
+    _assert_shading_close(got, want - unlit[1], f"unroll {unroll_limit}")
 
 
 def test_material_and_light_parameters_are_uniforms(gpu, scene, files):
@@ -856,8 +872,9 @@ def test_material_and_light_parameters_are_uniforms(gpu, scene, files):
     compiled.release()
     want = run_program(SURFACE, ShadingPoints(scene.n, scene.globals, scene.services,
                                               channels=scene.channels), bindings=edits,
-                       lights=[LightInstance(lp.program, light_edits, lp.samples, 0)])["Ci"]
-    _assert_shading_close(got, want, "edited parameters")
+                       lights=[LightInstance(lp.program, light_edits, lp.samples, 0)],
+                       light_groups=True)
+    _assert_shading_close(got, want[0]["Ci"] - want["none"]["Ci"], "edited parameters")
 
 
 def test_light_linking_lights_only_linked_prims(gpu, files):
@@ -869,13 +886,13 @@ def test_light_linking_lights_only_linked_prims(gpu, files):
     services = ShadingServices(light_links={5: link})
     lp = _lower("sphere", files)
     got = run_gpu(gpu, SURFACE, layout, channels, n, light=lp, light_link=link, light_index=5)
-    unlinked = run_gpu(gpu, SURFACE, layout, channels, n)
+    unlit = run_numpy(SURFACE, channels, n, globals_=g, services=services)
     want = run_numpy(SURFACE, channels, n, globals_=g, services=services,
                      lights=[LightInstance(lp.program, lp.bindings, lp.samples, 5)])
     dark = g["prim_id"] == 1
-    np.testing.assert_array_equal(got[dark], unlinked[dark])
-    assert np.all(got[~dark].sum(axis=1) > unlinked[~dark].sum(axis=1))
-    _assert_shading_close(got, want, "light linking")
+    np.testing.assert_array_equal(got[dark], 0.0)  # an unlinked prim: no contribution
+    assert np.all(got[~dark].sum(axis=1) > 0.0)
+    _assert_shading_close(got, want - unlit, "light linking")
 
 
 def _sample_light(samples=4):
@@ -967,7 +984,7 @@ def test_static_numpy_plus_dynamic_glsl_equals_the_full_program(gpu, files, comp
                   services=services, light_index=1)
     unlit = run_gpu(gpu, sp.dynamic, sp.layout, values, n, params=edits, services=services)
     np.testing.assert_allclose(unlit, full["none"]["Ci"], rtol=1e-6, atol=1e-7)
-    _assert_shading_close(lit - unlit, full[1]["Ci"] - full["none"]["Ci"], "specialized")
+    _assert_shading_close(lit, full[1]["Ci"] - full["none"]["Ci"], "specialized")
 
 
 # ---------------------------------------------------------------------------

@@ -83,6 +83,20 @@ def test_the_final_level_equals_the_cpu_resolve(shot, session):
     np.testing.assert_allclose(image, cpu_image(shot, session), atol=ATOL)
 
 
+def test_emission_is_counted_once_however_many_lights(shot, session):
+    """The glowing pane's emission belongs to no light: with every light
+    removed it is all that remains, and with all seven it is not repeated."""
+    scene, bake, _ = shot
+    assert len(session.scene_lights) == 7
+    np.testing.assert_allclose(session.render_level("final"), cpu_image(shot, session),
+                               atol=ATOL)
+    with PreviewSession(replace(scene, lights=[]), bake, shadows=False) as dark:
+        unlit = dark.render_level("final")
+        np.testing.assert_allclose(unlit, cpu_image(shot, dark), atol=ATOL)
+    glow = unlit[..., :3].max(axis=-1)
+    assert glow.max() > 0.02 and np.count_nonzero(glow) > 0.01 * glow.size
+
+
 def test_each_light_alone_equals_its_cpu_resolve(shot, tmp_path):
     scene, bake, _ = shot
     for keep in scene.lights:
@@ -277,3 +291,16 @@ def test_the_running_graph_is_the_one_the_bake_described(shot, session):
                                            if n["kind"] == "shadow_map")
     assert running["background"] == [light for n in described if n["kind"] == "background"
                                      for light in n["lights"]]
+
+
+def test_a_stage_without_the_light_a_variant_was_baked_for_still_opens(shot):
+    """Lights never stale a bake: another light of the same variant - here a
+    copy of the bulb standing in for it - shares the stored shaders."""
+    scene, bake, _ = shot
+    bulb = next(li for li in scene.lights if li.path == "/World/Lights/Bulb")
+    stand_in = replace(bulb, path="/World/Lights/Other", param_paths={
+        k: v.replace("Bulb", "Other") for k, v in bulb.param_paths.items()})
+    with PreviewSession(replace(scene, lights=[stand_in]), bake, shadows=False) as s:
+        np.testing.assert_allclose(s.render_level("final"), cpu_image(shot, s), atol=ATOL)
+        sources = {n.compiled.shader.source for n in s.graph.shade_nodes.values()}
+    assert not any("/World/Lights/" in src for src in sources)

@@ -80,8 +80,11 @@ def test_static_numpy_plus_dynamic_glsl_equals_the_full_program(gpu, texture_fil
     unlit = shade(None, 0)
     np.testing.assert_allclose(unlit, full["none"]["Ci"], rtol=1e-5, atol=1e-6)
     for index, light in enumerate(lights):
-        got = shade(light, index) - unlit
+        got = shade(light, index)  # the light's contribution alone
         want = full[index]["Ci"] - full["none"]["Ci"]
+        # Both sides are lit minus unlit in float32, so a faint light is known
+        # to a few ulps of the lit surface, not of its own contribution.
         scale = max(np.abs(want).max(), 1e-6)
-        np.testing.assert_allclose(got, want, rtol=1e-3, atol=2e-4 * scale,
+        ulps = 4 * np.finfo(np.float32).eps * np.abs(full[index]["Ci"]).max()
+        np.testing.assert_allclose(got, want, rtol=1e-3, atol=max(2e-4 * scale, ulps),
                                    err_msg=f"{kinds[index]} light")
