@@ -15,9 +15,11 @@ a lighting artist feels while editing:
    ran and which lights they shaded - an edit should re-shade its own light
    only;
 3. progressive brightness: each level's mean RGB relative to the final
-   level's, over the whole frame and over covered pixels (alpha > 0).  A
-   level's single entry per pixel carries the pixel's whole weight, so only
-   colours - not brightness - should differ;
+   level's, over the whole frame and over covered pixels (alpha > 0), with
+   shadows off - a level's single entry per pixel carries the pixel's whole
+   weight, so only colours, not brightness, should differ - and again with
+   the session's shadows, where the coarse level is brighter by the shadows
+   it leaves out (shadow maps are off there by default);
 4. many lights: copies of the stage's local lights (sphere, rect, disk,
    cylinder), each moved by a small deterministic offset and dimmed to
    ``intensity * 8 / L``, until the session holds ``--lights`` lights; the
@@ -72,8 +74,8 @@ COARSE_TARGET_S = 0.050
 FINAL_TARGET_S = 1.0
 MANY_LIGHTS_TARGET_RATIO = 1.3
 REFERENCE_TARGET_SPEEDUP = 100.0
-# A coarse level whose brightness is further than this from the final's is
-# reported as a problem.
+# A level whose brightness, shadows off, is further than this from the
+# final's is reported as a problem (the 1%).
 BRIGHTNESS_TOLERANCE = 0.01
 # render(budget) calls allowed per level before it counts as not progressing.
 MAX_CALLS_PER_LEVEL = 4
@@ -350,7 +352,11 @@ def run_benchmark(options: argparse.Namespace, diagnostics: Diagnostics,
         report["edited_light"] = options.light
         report["one_light"] = edit_summary(
             intensity_edits(session, options.light, options.edits, "key"), options.light)
+        shadows = session.graph.shadows
+        session.set_shadows(False)
         report["brightness"] = level_brightness(session)
+        session.set_shadows(shadows)
+        report["brightness_with_shadows"] = level_brightness(session) if shadows else None
         key = session.scene_lights[options.light][1]
         attribute = key.param_paths["intensity"]
         report["progressive"] = budgeted_refinement(
@@ -415,9 +421,12 @@ def format_report(report: dict) -> str:
              _row("  median, edits 2..N (ms)", one["median"]),
              _row("  max, edits 2..N (ms)", one["max"]),
              _row("  passes per edit (last)", one["edits"][-1]["passes_per_level"], str),
-             "  brightness vs final:",
+             "  brightness vs final, shadows off:",
              _row("  frame", report["brightness"]["relative"], _percent),
              _row("  covered pixels", report["brightness"]["covered_relative"], _percent),
+             *([] if report["brightness_with_shadows"] is None else [
+                 "  brightness vs final, shadows on (none at coarse):",
+                 _row("  frame", report["brightness_with_shadows"]["relative"], _percent)]),
              f"  {many['lights']} lights ({many['added']} copies added in "
              f"{many['add_seconds']:.2f} s), edits of {many['edited_light']}:",
              _row("  first image (ms)", many["first_image_seconds"]),
