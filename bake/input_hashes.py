@@ -117,6 +117,12 @@ def file_hash(path: str) -> str:
     return digest.hexdigest()[:HASH_CHARS]
 
 
+def material_input_hash(material: Material, globs: Iterable[str]) -> str:
+    """The ``material:<path>`` hash: a material edit that leaves it equal
+    changed editable values only, which the preview re-shades."""
+    return _material_hash(material, tuple(globs))
+
+
 def _material_hash(material: Material, globs: tuple[str, ...]) -> str:
     nodes = []
     for node_path in sorted(material.nodes):

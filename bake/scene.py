@@ -247,7 +247,9 @@ class Scene:
     camera were sampled (a single entry, the frame, without motion blur).
     ``skipped`` lists every prim that was not synced, by path; ``warnings``
     carries everything else worth telling the user (approximations, clamped
-    values, missing textures).
+    values, missing textures).  ``link_paths[i]`` is the path whose
+    collection membership decides light and shadow links of prim id ``i``
+    (None for 0, the background): what a light added later is linked by.
     """
 
     stage_path: str
@@ -265,6 +267,7 @@ class Scene:
     up_axis: str = "Y"
     time_codes_per_second: float = 24.0
     stats: dict[str, Any] = field(default_factory=dict)
+    link_paths: tuple[str | None, ...] = ()
 
     def mesh_by_path(self, path: str) -> Mesh:
         for mesh in self.meshes:

@@ -286,11 +286,24 @@ class PreviewSession:
         normal = np.where((front >= 0)[..., None], normals[np.maximum(front, 0)], 0.0)
         return ifb.depth, normal.astype(np.float32), ifb.prim_id
 
-    def render(self, budget_ms: float | None = None) -> ProgressiveFrame:
-        return self.graph.render(budget_ms)
+    def render(self, budget_ms: float | None = None, last_level: str = "final"
+               ) -> ProgressiveFrame:
+        return self.graph.render(budget_ms, last_level)
 
     def render_level(self, level: str) -> np.ndarray:
         return self.graph.render_level(level)
+
+    def render_light_groups(self, level: str) -> dict[str, np.ndarray]:
+        """Per light path its contribution alone, and "unlit" (see
+        `PreviewGraph.render_light_groups`)."""
+        return self.graph.render_light_groups(level)
+
+    def update_light(self, light: Light) -> None:
+        """Replace a light's whole state (a host's re-synced light Sprim),
+        or add it; its preview index is kept."""
+        index = self.scene_lights[light.path][0] if light.path in self.scene_lights else \
+            max((i for i, _ in self.scene_lights.values()), default=-1) + 1
+        self._replace_light(light, index)
 
     def release(self) -> None:
         self.graph.release()

@@ -251,6 +251,7 @@ class _SceneBuilder:
             up_axis=up_axis,
             time_codes_per_second=float(self.stage.GetTimeCodesPerSecond()),
             stats=dict(self.stats),
+            link_paths=tuple(self.link_paths),
         )
 
     def _skip(self, prim: Usd.Prim, reason: str) -> None:

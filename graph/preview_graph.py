@@ -81,6 +81,21 @@ class ProgressiveFrame:
 
 
 @dataclass
+class _LightGroup:
+    """One light's contribution at one level in its own radiance texture
+    (or the unlit term's), resolved alone: a per-light AOV, valid while
+    ``state`` (parameter hashes, light hash, shadow choice, exposure) holds."""
+
+    texture: Any
+    fbo: Any
+    state: tuple
+    image: np.ndarray
+
+
+UNLIT_GROUP = "unlit"
+
+
+@dataclass
 class _ActiveLight:
     texture: Any
     fbo: Any
@@ -209,6 +224,7 @@ class PreviewGraph:
                                              {"u_shadow_kind": 3}))
         self._display: DisplayTransform | None = None
         self._display_key: tuple = ()
+        self._light_groups: dict[str, dict[str, _LightGroup]] = {}
         self.setup_seconds = time.perf_counter() - clock
 
     # ------------------------------------------------------------ set-up
@@ -303,6 +319,23 @@ class PreviewGraph:
         if (bool(shadows), coarse) == (self.shadows, self.coarse_shadows):
             return
         self.shadows, self.coarse_shadows = bool(shadows), coarse
+        self._reset_caches()
+
+    @_in_context
+    def set_shadow_map_size(self, cube_face: int) -> None:
+        """Cube-map faces of ``cube_face`` texels (orthographic maps 4x as
+        wide): every map is rendered again and every level starts over."""
+        cube_face = int(cube_face)
+        if not 16 <= cube_face <= 2048:
+            raise ValueError(f"shadow map size {cube_face}: must be 16..2048 texels")
+        if self.shadow_node is None or self.shadow_node.cube_size == cube_face:
+            return
+        self.shadow_node.cube_size, self.shadow_node.ortho_size = cube_face, 4 * cube_face
+        for key in list(self._shadow_maps):
+            self._shadow_maps.pop(key).release()
+        self._reset_caches()
+
+    def _reset_caches(self) -> None:
         for lv in self.levels.values():
             size = lv.cache.size[0] * lv.cache.size[1]
             lv.cache.release()
@@ -358,14 +391,16 @@ class PreviewGraph:
         return lv.image
 
     @_in_context
-    def render(self, budget_ms: float | None = None) -> ProgressiveFrame:
+    def render(self, budget_ms: float | None = None, last_level: str = LEVELS[-1]
+               ) -> ProgressiveFrame:
         """Refine progressively within ``budget_ms`` (None: to the end): the
-        levels not yet current are brought up to date coarse first; at
-        least one level is done per call."""
+        levels not yet current, up to ``last_level``, are brought up to date
+        coarse first; at least one level is done per call; ``converged``
+        once ``last_level`` is current."""
         start = time.perf_counter()
         seconds: dict[str, float] = {}
         best = None
-        for name in LEVELS:
+        for name in LEVELS[:LEVELS.index(last_level) + 1]:
             lv = self.levels[name]
             if lv.version == self._version and lv.image is not None:
                 best = name
@@ -378,7 +413,7 @@ class PreviewGraph:
             self.ctx.finish()
             seconds[name] = time.perf_counter() - clock
             best = name
-        return ProgressiveFrame(self.levels[best].image, best, best == LEVELS[-1], seconds)
+        return ProgressiveFrame(self.levels[best].image, best, best == last_level, seconds)
 
     @_in_context
     def display_image(self, name: str, *, config_path: str | None = None,
@@ -394,6 +429,48 @@ class PreviewGraph:
             self._display_key = key
         self._display.run(self.levels[name].resolve.image)  # exposure is in the resolve
         return self._display.read_rgb8()
+
+    @_in_context
+    def render_light_groups(self, name: str) -> dict[str, np.ndarray]:
+        """Level ``name`` split by light: per light path its contribution
+        resolved alone, and under `UNLIT_GROUP` the light-independent term
+        (emission), so the groups sum to `render_level` - the per-light AOVs
+        of the reference renderer.  A group is re-shaded only when its light,
+        a material's parameters, the shadows or the exposure changed."""
+        lv = self.levels[name]
+        self.render_level(name)
+        groups = self._light_groups.setdefault(name, {})
+        materials = tuple(b.parameter_hash() for b in self.blocks)
+        wanted = [(UNLIT_GROUP, None)] + list(self.lights.items())
+        resolved = False
+        for key, light in wanted:
+            state = (materials, None if light is None else light.content_hash,
+                     self.shadows, self.coarse_shadows, self.exposure,
+                     None if self.shadow_node is None else self.shadow_node.cube_size)
+            group = groups.get(key)
+            if group is not None and group.state == state:
+                continue
+            if group is None:
+                texture, fbo = lv.cache._target()
+                group = groups[key] = _LightGroup(texture, fbo, (), np.zeros(0))
+            group.fbo.clear(0.0, 0.0, 0.0, 0.0)
+            if light is None:
+                for i in range(len(self.blocks)):
+                    self._shade_ambient(name, lv, i, group.fbo)
+            else:
+                self._shade_light(name, lv, light, group.fbo)
+            lv.resolve.run(group.texture, self.exposure)
+            group.image, group.state, resolved = lv.resolve.read(), state, True
+        for key in [k for k in groups if k != UNLIT_GROUP and k not in self.lights]:
+            self._release_group(groups.pop(key))
+        if resolved:  # the resolve's target holds the level's image again
+            lv.resolve.run(lv.cache.total, self.exposure)
+        return {key: groups[key].image for key, _ in wanted}
+
+    @staticmethod
+    def _release_group(group: _LightGroup) -> None:
+        group.fbo.release()
+        group.texture.release()
 
     @_in_context
     def render_uncached(self, name: str) -> np.ndarray:
@@ -527,6 +604,9 @@ class PreviewGraph:
     # ---------------------------------------------------------- lifetime
     def release(self) -> None:
         with self.ctx:
+            for groups in self._light_groups.values():
+                for group in groups.values():
+                    self._release_group(group)
             for lv in self.levels.values():
                 lv.cache.release()
                 lv.resolve.release()

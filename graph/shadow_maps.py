@@ -113,6 +113,7 @@ class ShadowMapNode(GraphNode):
         self.ctx = ctx
         self.casters = casters
         self.receivers = np.asarray(receivers, np.float64).reshape(-1, 3)
+        self.cube_size, self.ortho_size = CUBE_FACE_SIZE, ORTHO_SIZE
         self.program = ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
         self.vbo = ctx.buffer(np.ascontiguousarray(casters.positions, np.float32).tobytes())
         self.ones = ctx.buffer(np.ones(max(len(casters.positions), 1), np.float32).tobytes())
@@ -166,7 +167,7 @@ class ShadowMapNode(GraphNode):
     def render(self, spec: ShadowSpec) -> ShadowMap:
         vao, count = self._vertex_array(spec.caster_mask)
         tvao, tcount = self._translucent_array(spec.caster_mask)
-        size = CUBE_FACE_SIZE if spec.kind == "cube" else ORTHO_SIZE
+        size = self.cube_size if spec.kind == "cube" else self.ortho_size
         # Eight face slots (six used): power-of-two sides like every other
         # texture a shader reads, so llvmpipe keeps one compiled variant.
         shape = (8 * size, size) if spec.kind == "cube" else (size, size)

@@ -10,7 +10,10 @@ when `PXR_PLUGINPATH_NAME` does not point at it.
 from __future__ import annotations
 
 from .plug_registration import plug_info_directory, register_plugin
+# The class plugInfo.json's "LightspeedRendererPlugin" type names: Plug loads
+# this module and a Hydra-style registry instantiates it.
+from .renderer_plugin import LightspeedRendererPlugin
 
 __version__ = "0.1.0"
 
-__all__ = ["__version__", "plug_info_directory", "register_plugin"]
+__all__ = ["__version__", "LightspeedRendererPlugin", "plug_info_directory", "register_plugin"]

@@ -304,3 +304,21 @@ def test_a_stage_without_the_light_a_variant_was_baked_for_still_opens(shot):
         np.testing.assert_allclose(s.render_level("final"), cpu_image(shot, s), atol=ATOL)
         sources = {n.compiled.shader.source for n in s.graph.shade_nodes.values()}
     assert not any("/World/Lights/" in src for src in sources)
+
+
+def test_light_groups_sum_to_the_image_and_reshade_only_what_changed(shot, session):
+    """Per-light AOVs: each light's contribution resolved alone plus the
+    unlit term (the glowing pane) add up to the level's image."""
+    for level in ("coarse", "final"):
+        groups = session.render_light_groups(level)
+        assert set(groups) == set(session.scene_lights) | {"unlit"}
+        total = sum(image[..., :3] for image in groups.values())
+        np.testing.assert_allclose(total, session.render_level(level)[..., :3], atol=ATOL)
+        assert groups["unlit"][..., :3].max() > 0.02  # the emission is in its own group
+    sun = light_params(session, "/World/Lights/Sun")
+    session.set(sun.param_paths["intensity"], 1.75)
+    session.graph.reshaded.clear()
+    again = session.render_light_groups("final")
+    assert {light for _, _, light in session.graph.reshaded} == {"/World/Lights/Sun"}
+    np.testing.assert_allclose(sum(i[..., :3] for i in again.values()),
+                               session.render_level("final")[..., :3], atol=ATOL)
