@@ -98,10 +98,10 @@ def sync_light(
         value = plain_value(attr.Get(time), attr_path, diagnostics)
         if value is None and attr.GetTypeName() == Sdf.ValueTypeNames.Asset:
             value = ""  # an asset input without a file, as a resolved path
-        _check_finite(value, attr_path)
+        check_light_value(value, attr_path)
         params[key] = value
         param_paths[key] = attr_path
-    _validate(kind, params, param_paths, diagnostics)
+    validate_light(kind, params, param_paths, diagnostics)
 
     light_api = UsdLux.LightAPI(prim)
     return Light(
@@ -128,7 +128,7 @@ def _world(prim: Usd.Prim, frame: float) -> np.ndarray:
     return np.asarray(matrix, dtype=np.float64)
 
 
-def _check_finite(value: Any, where: str) -> None:
+def check_light_value(value: Any, where: str) -> None:
     if isinstance(value, bool) or value is None or isinstance(value, str):
         return
     array = np.asarray(value)
@@ -136,7 +136,7 @@ def _check_finite(value: Any, where: str) -> None:
         raise InputError(f"value {value!r} is not finite", where=where)
 
 
-def _validate(kind: str, params: dict, paths: dict[str, str], diagnostics: Diagnostics) -> None:
+def validate_light(kind: str, params: dict, paths: dict[str, str], diagnostics: Diagnostics) -> None:
     """Reject impossible values; clamp the recoverable ones with a warning."""
     for key in _NON_NEGATIVE:
         value = params.get(key)

@@ -114,7 +114,10 @@ class RenderBuffer:
             raise LightspeedError(
                 f"render buffer {self.name}: allocated {self.width}x{self.height}, the bake "
                 f"renders {pixels.shape[1]}x{pixels.shape[0]}")
-        self._pixels = pixels[..., :self.descriptor.components].astype(self.descriptor.dtype)
+        # No copy when the type matches: the preview hands over a new array
+        # per image and the buffer only ever replaces it.
+        self._pixels = np.asarray(pixels[..., :self.descriptor.components],
+                                  self.descriptor.dtype)
         self.level, self.converged = level, converged
         return True
 

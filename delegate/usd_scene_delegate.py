@@ -36,7 +36,8 @@ from lightspeed.bake.scene import Camera, Light, Material, Mesh, Scene
 from lightspeed.specialize.diagnostics import Diagnostics, InputError
 
 from .change_tracking import ChangeTracker, DirtyBits
-from .light_sync import LIGHT_SCHEMAS, NON_INPUT_PARAMS, sync_light
+from .light_sync import LIGHT_SCHEMAS, NON_INPUT_PARAMS, check_light_value, sync_light, \
+    validate_light
 from .material_sync import plain_value
 from .scene_delegate import CAMERA, DOME_POLE_AXIS, LIGHT_LINK, MATERIAL, MESH, \
     PRIM_TYPE_OF_LIGHT, SHADOW_API, SHADOW_LINK, SHAPING_API, SceneDelegate, SceneInfo
@@ -94,7 +95,9 @@ class UsdSceneDelegate(SceneDelegate):
         self.scene = sync_stage(self.stage, diagnostics=self.diagnostics, **self._options)
         self._meshes = {m.path: m for m in self.scene.meshes}
         self._lights: dict[str, Light] = {li.path: li for li in self.scene.lights}
-        self._stale_lights: set[str] = set()
+        # Lights to re-read: None re-syncs the whole prim, a set of property
+        # names re-reads just those inputs (a slider drags one).
+        self._stale_lights: dict[str, set[str] | None] = {}
         self._changed_inputs: set[str] = set()  # shader inputs edited since the sync
         self._materials = dict(self.scene.materials)
         self._input_owner = {inp.param_path: (m.path, node.path, name)
@@ -126,7 +129,11 @@ class UsdSceneDelegate(SceneDelegate):
             if prim_path in self._lights:
                 bits = _light_property_bits(name)
                 if bits:
-                    self._stale_lights.add(prim_path)
+                    if bits & (DirtyBits.DirtyParams | DirtyBits.DirtyShadowParams) and \
+                            not resynced and name != "poleAxis":
+                        self._stale_input(prim_path, name)
+                    else:
+                        self._stale_lights[prim_path] = None
                     tracker.mark_dirty(prim_path, bits)
                 return
             if name.startswith("xformOp"):
@@ -152,7 +159,7 @@ class UsdSceneDelegate(SceneDelegate):
         below = (lambda p: p == root or p.startswith(root.rstrip("/") + "/"))
         for light in self._lights:
             if below(light):
-                self._stale_lights.add(light)
+                self._stale_lights[light] = None
                 self.change_tracker.mark_dirty(light, DirtyBits.DirtyTransform)
         for mesh in self._meshes:
             if below(mesh) or below(mesh.split(".")[0]):
@@ -184,10 +191,10 @@ class UsdSceneDelegate(SceneDelegate):
         for light in [p for p in self._lights if below(p)]:
             if not self._is_live_light(light):
                 del self._lights[light]
-                self._stale_lights.discard(light)
+                self._stale_lights.pop(light, None)
                 self.change_tracker.remove(light)
             else:
-                self._stale_lights.add(light)
+                self._stale_lights[light] = None
                 self.change_tracker.mark_dirty(light, DirtyBits.DirtyParams
                                                | DirtyBits.DirtyTransform)
         geometry = False
@@ -219,11 +226,38 @@ class UsdSceneDelegate(SceneDelegate):
 
     def _light(self, prim_id: str) -> Light:
         if prim_id in self._stale_lights:
-            self._stale_lights.discard(prim_id)
+            names = self._stale_lights.pop(prim_id)
             old = self._lights[prim_id]
-            self._lights[prim_id] = self._read_light(self.stage.GetPrimAtPath(prim_id),
-                                                     old.light_id)
+            prim = self.stage.GetPrimAtPath(prim_id)
+            self._lights[prim_id] = self._read_light(prim, old.light_id) if names is None \
+                else self._read_inputs(prim, old, names)
         return self._lights[prim_id]
+
+    def _stale_input(self, light: str, name: str) -> None:
+        names = self._stale_lights.get(light, set())
+        if names is not None:
+            names.add(name)
+            self._stale_lights[light] = names
+
+    def _read_inputs(self, prim: Usd.Prim, light: Light, names: set[str]) -> Light:
+        """``light`` with only the edited inputs read again, checked as
+        `sync_light` checks them."""
+        params, paths = dict(light.params), dict(light.param_paths)
+        time = Usd.TimeCode(self.scene.frame)
+        for name in names:
+            attr = prim.GetAttribute(name)
+            key = name[len("inputs:"):] if name.startswith("inputs:") else name
+            if not attr:
+                params.pop(key, None)
+                paths.pop(key, None)
+                continue
+            value = plain_value(attr.Get(time), str(attr.GetPath()), self.diagnostics)
+            if value is None and attr.GetTypeName() == Sdf.ValueTypeNames.Asset:
+                value = ""  # as sync_light: an asset input without a file
+            check_light_value(value, str(attr.GetPath()))
+            params[key], paths[key] = value, str(attr.GetPath())
+        validate_light(light.type, params, paths, self.diagnostics)
+        return replace(light, params=params, param_paths=paths)
 
     # ------------------------------------------------------------ queries
     def prims(self) -> dict[str, str]:

@@ -18,7 +18,9 @@ stage, so a second run reuses it.
 Thresholds follow `idiff`: a pixel *fails* when any channel differs by more
 than ``fail``; the test fails when more than ``fail_percent`` percent of the
 pixels fail, or when any pixel differs by more than ``hard_fail``.  A pixel
-over ``warn`` is counted and reported.
+over ``warn`` is counted and reported.  With ``flip`` set, the mean HDR-FLIP
+error (NVIDIA's perceptual metric, the optional ``flip-evaluator`` package)
+must also stay at or below it.
 """
 from __future__ import annotations
 
@@ -73,12 +75,27 @@ def compare_images(result: np.ndarray, baseline: np.ndarray, *, fail: float = 1e
     if percent > fail_percent:
         reasons.append(f"{failed} pixels ({percent:.3f}%) differ by more than {fail:g} "
                        f"(allowed {fail_percent:g}%)")
-    if max_error > hard_fail:
+    if not np.isfinite(max_error):
+        reasons.append(f"pixel {worst[1]},{worst[0]} is NaN or infinite on one side")
+    elif max_error > hard_fail:
         reasons.append(f"pixel {worst[1]},{worst[0]} differs by {max_error:g} "
                        f"(hard fail {hard_fail:g})")
     return ImageComparison(not reasons, int(per_pixel.size), failed, warned, max_error,
                            mean_error, (int(worst[1]), int(worst[0])),
                            "; ".join(reasons) or "within thresholds")
+
+
+def flip_mean_error(result: np.ndarray, baseline: np.ndarray) -> float:
+    """Mean HDR-FLIP error of ``result`` against ``baseline`` (linear RGB)."""
+    try:
+        import flip_evaluator
+    except ImportError:
+        raise RuntimeError("a FLIP threshold needs the flip-evaluator package "
+                           "(pip install flip-evaluator)") from None
+    reference = np.ascontiguousarray(np.maximum(baseline[..., :3], 0.0), np.float32)
+    test = np.ascontiguousarray(np.maximum(result[..., :3], 0.0), np.float32)
+    _, mean, _ = flip_evaluator.evaluate(reference, test, "HDR", applyMagma=False)
+    return float(mean)
 
 
 def read_exr_rgba(path: str) -> np.ndarray:
@@ -139,7 +156,7 @@ def pytest_configure(config) -> None:
 @pytest.fixture
 def lightspeed_stage_render(request):
     """``render(stage, baseline, *, level, aov, settings, fail, fail_percent,
-    hard_fail, warn)``: render ``stage`` and compare it to the EXR
+    hard_fail, warn, flip)``: render ``stage`` and compare it to the EXR
     ``baseline`` (relative paths: from the test file's folder); returns the
     `ImageComparison` (None when the baseline was written)."""
     from lightspeed.delegate.render_buffer import RenderBuffer
@@ -150,7 +167,8 @@ def lightspeed_stage_render(request):
     def render(stage: str, baseline: str, *, level: str = "final", aov: str = "color",
                settings: dict[str, Any] | None = None, fail: float = 1e-3,
                fail_percent: float = 0.0, hard_fail: float = np.inf,
-               warn: float | None = None) -> ImageComparison | None:
+               warn: float | None = None, flip: float | None = None
+               ) -> ImageComparison | None:
         stage = stage if os.path.isabs(stage) else os.path.join(here, stage)
         baseline = baseline if os.path.isabs(baseline) else os.path.join(here, baseline)
         image = render_stage(stage, level=level, aov=aov, settings=settings)
@@ -170,6 +188,11 @@ def lightspeed_stage_render(request):
         comparison = compare_images(got[..., :expected.shape[-1]], expected, fail=fail,
                                     fail_percent=fail_percent, hard_fail=hard_fail, warn=warn)
         request.node.user_properties.append(("lightspeed_comparison", comparison))
+        if flip is not None and comparison.passed:
+            mean = flip_mean_error(got, expected)
+            if mean > flip:
+                pytest.fail(f"{stage} at level {level} against {baseline}: mean FLIP error "
+                            f"{mean:.4g} over {flip:g}", pytrace=False)
         if not comparison.passed:
             pytest.fail(f"{stage} at level {level} against {baseline}: {comparison.why} "
                         f"(max {comparison.max_error:g} at {comparison.worst_pixel}, mean "

@@ -141,3 +141,31 @@ def test_every_cli_command_and_option_is_documented_in_the_readme():
             for option in action.option_strings:
                 if option.startswith("--") and option != "--help":
                     assert option in readme, f"{name} {option}"
+
+
+RENDERER_PROBE = """
+import json
+from lightspeed.renderer_plugin import create_renderer_plugin, renderer_plugins
+plugin = create_renderer_plugin("Lightspeed")
+print(json.dumps({"renderers": [[p.id, p.display_name, p.priority, p.plugin_path]
+                                for p in renderer_plugins()],
+                  "class_module": type(plugin).__module__,
+                  "module_file": __import__(type(plugin).__module__).__file__}))
+"""
+
+
+def test_the_installed_wheel_offers_the_renderer_plugin(installed_wheel, tmp_path):
+    """Hydra-style discovery from the installed package alone: no
+    PXR_PLUGINPATH_NAME, no checkout on the path."""
+    info = _python(RENDERER_PROBE, {"PYTHONPATH": str(installed_wheel)}, tmp_path)
+    ((renderer, display, priority, path),) = [r for r in info["renderers"]
+                                              if r[0] == "LightspeedRendererPlugin"]
+    assert (display, priority) == ("Lightspeed", 99)
+    assert Path(path).resolve() == (installed_wheel / "lightspeed").resolve()
+    assert Path(info["module_file"]).resolve().is_relative_to(installed_wheel.resolve())
+
+
+def test_the_wheel_registers_the_stage_render_pytest_plugin(installed_wheel):
+    (entry_points,) = installed_wheel.glob("*.dist-info/entry_points.txt")
+    text = entry_points.read_text()
+    assert "[pytest11]" in text and "lightspeed = lightspeed.stage_render_testing" in text

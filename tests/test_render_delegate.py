@@ -18,6 +18,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux
 
 from lightspeed.bake.reference_render import ReferenceSettings, render_reference
 from lightspeed.delegate.change_tracking import DirtyBits
+from lightspeed.delegate.light_sync import sync_light
 from lightspeed.delegate.render_buffer import COLOR, DEFAULT_AOVS, PRIM_ID, UNLIT_AOV, \
     RenderBuffer, light_group_aov
 from lightspeed.delegate.render_delegate import SETTING_DESCRIPTORS, LightspeedRenderDelegate
@@ -26,7 +27,7 @@ from lightspeed.delegate.usd_scene_delegate import UsdSceneDelegate
 from lightspeed.demo_stage import build_demo_stage
 from lightspeed.graph.refinement import LEVELS
 from lightspeed.stage_render_testing import read_exr_rgba
-from lightspeed.specialize.diagnostics import LightspeedError
+from lightspeed.specialize.diagnostics import Diagnostics, LightspeedError
 
 RESOLUTION = (64, 36)
 KEY, FILL, SUN = "/World/Lights/Key", "/World/Lights/Fill", "/World/Lights/Sun"
@@ -86,6 +87,12 @@ def edit_and_check(host, apply, light):
     assert not np.allclose(host.color.resolve(), before)
     converge(host)
     assert edited_lights(host) == {light}
+    _, previewed = host.delegate.session.scene_lights[light]
+    scene = host.scene_delegate.scene
+    synced = sync_light(host.stage.GetPrimAtPath(light), previewed.light_id, scene.frame,
+                        list(scene.link_paths), scene.up_axis, Diagnostics())
+    assert previewed.params == synced.params  # only the edited input re-read, correctly
+    np.testing.assert_array_equal(previewed.transform, synced.transform)
     fresh = host.delegate.session.graph.render_uncached(LEVELS[-1])
     np.testing.assert_allclose(host.color.resolve(), fresh, atol=ATOL)
 
