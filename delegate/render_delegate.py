@@ -104,6 +104,7 @@ class LightspeedRenderDelegate:
         self._executor = concurrent.futures.ThreadPoolExecutor(1, "lightspeed-bake")
         self._job: concurrent.futures.Future | None = None
         self._stale_during_job = False
+        self._bake_failed = False
         self._light_ids: dict[str, int] = {}
         self._pending_lights: set[str] = set()
         self._pending_materials: set[str] = set()
@@ -251,6 +252,7 @@ class LightspeedRenderDelegate:
         return self.scene_delegate
 
     def _mark_stale(self, reason: str) -> None:
+        self._bake_failed = False  # a new change: worth another try
         if reason not in self.stale_reasons:
             self.stale_reasons.append(reason)
         if self._job is not None:
@@ -309,7 +311,13 @@ class LightspeedRenderDelegate:
         finished one.  Never waits for a background bake."""
         if self._job is not None and self._job.done():
             job, self._job = self._job, None
-            scene, bake, seconds = job.result()  # a failed bake raises here, named
+            try:
+                scene, bake, seconds = job.result()
+            except Exception as exc:
+                # Raised once, named; tried again only after the next change.
+                self._bake_failed = True
+                self.stats["bake_error"] = str(exc)
+                raise
             self.stats["bakes"] += 1
             self.stats["bake_seconds"] = seconds
             if not self.stopped:
@@ -317,7 +325,7 @@ class LightspeedRenderDelegate:
             if not self._stale_during_job:
                 self.stale_reasons = []
             self._stale_during_job = False
-        if self._job is None and self.is_stale and not self.stopped:
+        if self._job is None and self.is_stale and not self.stopped and not self._bake_failed:
             self._start_bake()
 
     def _start_bake(self) -> None:

@@ -169,3 +169,22 @@ def test_a_static_material_edit_from_the_host_rebakes(host):
     images = render(render_pass)
     assert delegate.get_render_stats()["bakes"] == 2
     np.testing.assert_allclose(images[COLOR][..., :3], 0.5 * radiance((1.0, 60.0)), rtol=1e-4)
+
+
+def test_a_bake_that_fails_is_named_once_and_retried_after_the_next_change(host):
+    from lightspeed.specialize.diagnostics import LightspeedError
+
+    scene, delegate, render_pass = host
+    visible = scene.get_visible
+    scene.get_visible = lambda prim_id: prim_id != "/Ground"  # the host hides the ground
+    scene.change_tracker.mark_dirty("/Ground", DirtyBits.DirtyVisibility)
+    bindings = [AovBinding(COLOR, RenderBuffer(COLOR))]
+    with pytest.raises(LightspeedError, match="nothing to bake"):
+        render_pass.execute(bindings)
+    render_pass.execute(bindings)  # not tried again until something changes
+    assert not render_pass.is_converged()
+    assert "nothing to bake" in delegate.get_render_stats()["bake_error"]
+    scene.get_visible = visible
+    scene.change_tracker.mark_dirty("/Ground", DirtyBits.DirtyVisibility)
+    np.testing.assert_allclose(render(render_pass)[COLOR][..., :3], 0.5 * radiance((1.0, 60.0)),
+                               rtol=1e-4)

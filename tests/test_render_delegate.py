@@ -75,7 +75,7 @@ def edited_lights(host) -> set[str]:
     return {light for _, _, light in host.delegate.session.graph.reshaded if light != "ambient"}
 
 
-def edit_and_check(host, apply, light):
+def edit_and_check(host, apply, light, bits=None):
     """``apply`` an edit through the Usd API; the next execution shows a
     changed image, only ``light`` is re-shaded, and the converged image is
     what shading everything afresh gives."""
@@ -85,6 +85,8 @@ def edit_and_check(host, apply, light):
     host.render_pass.execute(host.bindings)
     assert host.render_pass.level == LEVELS[0] or host.render_pass.level in LEVELS
     assert not np.allclose(host.color.resolve(), before)
+    if bits is not None:  # the dirty bits the notice became: that light's only
+        assert host.delegate.stats["last_changes"] == {light: bits}
     converge(host)
     assert edited_lights(host) == {light}
     _, previewed = host.delegate.session.scene_lights[light]
@@ -137,7 +139,7 @@ def test_the_first_image_comes_from_a_bake_made_for_the_host(host):
 
 def test_a_light_intensity_set_through_usd_reshades_that_light(host):
     intensity = attr(host, f"{KEY}.inputs:intensity")
-    edit_and_check(host, lambda: intensity.Set(intensity.Get() * 2.0), KEY)
+    edit_and_check(host, lambda: intensity.Set(intensity.Get() * 2.0), KEY, "DirtyParams")
 
 
 def test_a_light_colour_set_through_usd_reshades_that_light(host):
@@ -148,7 +150,8 @@ def test_a_light_colour_set_through_usd_reshades_that_light(host):
 def test_a_light_moved_through_usd_reshades_that_light(host):
     op = next(o for o in UsdGeom.Xformable(host.stage.GetPrimAtPath(FILL)).GetOrderedXformOps()
               if o.GetOpType() == UsdGeom.XformOp.TypeTranslate)
-    edit_and_check(host, lambda: op.Set(op.Get() + Gf.Vec3d(-1.0, 0.3, 0.5)), FILL)
+    edit_and_check(host, lambda: op.Set(op.Get() + Gf.Vec3d(-1.0, 0.3, 0.5)), FILL,
+                   "DirtyTransform")
     assert host.scene_delegate.change_tracker.version > 0
 
 
@@ -164,6 +167,15 @@ def test_a_shadow_input_is_a_shadow_param_edit(host):
     assert host.scene_delegate.change_tracker._changes.dirty[KEY] == DirtyBits.DirtyShadowParams
     converge(host)
     assert edited_lights(host) == {KEY}
+
+
+def test_a_light_link_edit_is_a_collection_edit_of_that_light(host):
+    wall = host.delegate.scene.mesh_by_path("/World/Room/BackWall").prim_id
+    link = UsdLux.LightAPI(host.stage.GetPrimAtPath(FILL)).GetLightLinkCollectionAPI()
+    edit_and_check(host, lambda: link.ExcludePath("/World/Room/BackWall"), FILL,
+                   "DirtyCollection")
+    _, light = host.delegate.session.scene_lights[FILL]
+    assert not light.light_link[wall] and light.light_link.sum() > 1
 
 
 def test_a_new_light_prim_joins_and_a_deactivated_one_leaves(host):
@@ -242,6 +254,12 @@ def test_paused_the_pass_does_no_work(host):
     host.render_pass.execute(host.bindings)
     assert host.render_pass.executions == executions and not host.render_pass.is_converged()
     host.delegate.resume()
+    converge(host)
+    host.delegate.stop()
+    intensity.Set(intensity.Get() * 2.0)
+    host.render_pass.execute(host.bindings)
+    assert not host.render_pass.is_converged()
+    host.delegate.restart()
     converge(host)
 
 
