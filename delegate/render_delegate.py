@@ -105,6 +105,7 @@ class LightspeedRenderDelegate:
         self._job: concurrent.futures.Future | None = None
         self._stale_during_job = False
         self._bake_failed = False
+        self._force_bake = False
         self._light_ids: dict[str, int] = {}
         self._pending_lights: set[str] = set()
         self._pending_materials: set[str] = set()
@@ -197,6 +198,12 @@ class LightspeedRenderDelegate:
     def restart(self) -> bool:
         self.stopped = False
         return True
+
+    def rebake(self) -> None:
+        """Bake again even if nothing the bake froze changed (a user's
+        re-bake action)."""
+        self._force_bake = True
+        self._mark_stale("re-bake requested")
 
     @property
     def is_stale(self) -> bool:
@@ -335,12 +342,13 @@ class LightspeedRenderDelegate:
         scene = scene_from_delegate(delegate, self._light_ids)
         settings = self.bake_settings()
         hashes = scene_input_hashes(scene, settings, settings.editable)
-        if self.bake is not None and self.bake.input_hashes == hashes:
+        forced, self._force_bake = self._force_bake, False
+        if self.bake is not None and self.bake.input_hashes == hashes and not forced:
             self.stale_reasons = []  # e.g. an edit undone: the bake holds
             self._install_lights(scene)
             return
         layer = self._bake_layer()
-        if layer is not None:
+        if layer is not None and not forced:
             fresh = self._fresh_bake(layer, scene, settings, hashes)
             if fresh is not None:
                 self.stale_reasons = []

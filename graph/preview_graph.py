@@ -195,6 +195,7 @@ class PreviewGraph:
         self.sum_node = SumNode("sum", self.ctx)
         self._shadow_stand_in = data_texture(self.ctx, np.float32([1e30]), "f4", 1)
         self.reshaded: list[tuple[str, str, str]] = []  # (level, block, light or ambient)
+        self.samples_shaded = 0  # shading samples run through shade nodes, ever
         clock = time.perf_counter()
         self.channels: list[ChannelTextures] = [
             self.gpu.upload(b.floats, b.ints, b.rows) for b in self.blocks]
@@ -578,6 +579,7 @@ class PreviewGraph:
         self._node(block.ambient).run(self.channels[i], sample_list, row0, count, target,
                                       params=block.parameters)
         self.reshaded.append((name, block.material, "ambient"))
+        self.samples_shaded += count
 
     def _shade_light(self, name: str, lv: _Level, light: PreviewLight, target: Any,
                      subtract: bool = False) -> None:
@@ -600,6 +602,7 @@ class PreviewGraph:
                                subtract=subtract, shadow=self._shadow_for(name, light, i),
                                **kwargs)
         self.reshaded.append((name, block.material, light.path))
+        self.samples_shaded += count
 
     # ---------------------------------------------------------- lifetime
     def release(self) -> None:

@@ -204,6 +204,17 @@ def build_parser() -> argparse.ArgumentParser:
     preview.add_argument("--view", help="OCIO view for the PNG (default: the display's)")
     preview.add_argument("--json", action="store_true", help="print one JSON object")
 
+    view = sub.add_parser("view", help="the interactive light editor: a window with the "
+                                       "progressive preview, the lights and their inputs")
+    view.add_argument("stage", help="USD stage file")
+    view.add_argument("--camera", help="camera prim path (default: the render settings' or "
+                                       "the first camera)")
+    view.add_argument("--res", type=_resolution, metavar="WxH",
+                      help="preview resolution (default: the stage's render settings)")
+    view.add_argument("--samples", type=_positive_int, default=2, metavar="S",
+                      help="S x S samples per pixel of the bake (default 2)")
+    view.add_argument("--json", action="store_true", help="print one JSON object on exit")
+
     path = sub.add_parser("plugin-path", help="print the directory to add to PXR_PLUGINPATH_NAME")
     path.add_argument("--json", action="store_true")
     return parser
@@ -500,9 +511,18 @@ def cmd_plugin_path(args, diagnostics: Diagnostics, progress: Progress) -> dict:
     return {"plugin_path": path, "_text": path} if not args.json else {"plugin_path": path}
 
 
+def cmd_view(args, diagnostics: Diagnostics, progress: Progress) -> dict:
+    from lightspeed.light_editor import run_editor
+
+    if not os.path.isfile(args.stage):
+        raise LightspeedError(f"{args.stage}: no such stage file")
+    code = run_editor(args.stage, camera=args.camera, resolution=args.res, samples=args.samples)
+    return {"exit_code": code}
+
+
 COMMANDS = {"info": cmd_info, "render": cmd_render, "demo": cmd_demo,
             "specialize": cmd_specialize, "bake": cmd_bake, "preview": cmd_preview,
-            "plugin-path": cmd_plugin_path}
+            "view": cmd_view, "plugin-path": cmd_plugin_path}
 
 
 if __name__ == "__main__":  # pragma: no cover
