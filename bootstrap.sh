@@ -6,8 +6,9 @@
 #
 # On a fresh Debian machine it installs the missing system packages (Python's
 # venv support, Mesa's EGL/GL for moderngl) with apt-get when run as root, or
-# names them and stops otherwise; then it creates ./.venv and installs the
-# project into it. Re-running skips whatever is already in place.
+# names them and stops otherwise (the test job adds Xvfb and Qt's xcb
+# libraries); then it creates ./.venv and installs the project into it.
+# Re-running skips whatever is already in place.
 set -euo pipefail
 cd "$(dirname "$0")"
 
@@ -22,6 +23,14 @@ esac
 # python3-venv: ensurepip for the virtual environment.
 # libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri: EGL + Mesa llvmpipe for moderngl.
 system_packages=(python3 python3-venv libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri)
+# The test job also drives the light editor (PySide6) under Xvfb: the X
+# server, GLX from Mesa, and the xcb libraries Qt's platform plugin loads.
+if [ "$job" = test ]; then
+    system_packages+=(xvfb xauth libglx-mesa0 libxkbcommon0 libxkbcommon-x11-0 libxcb-cursor0
+                      libxcb-icccm4 libxcb-image0 libxcb-keysyms1 libxcb-randr0
+                      libxcb-render-util0 libxcb-shape0 libxcb-xfixes0 libxcb-xinerama0
+                      libfontconfig1 libdbus-1-3)
+fi
 missing=()
 if command -v dpkg-query >/dev/null 2>&1; then
     for pkg in "${system_packages[@]}"; do

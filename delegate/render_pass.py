@@ -56,7 +56,7 @@ class LightspeedRenderPass:
         self.level = frame.level
         self.executions += 1
         converged = frame.converged and not delegate.is_stale and \
-            not self.scene_delegate.change_tracker.pending()
+            not self.scene_delegate.has_pending_changes()
         self._write(aov_bindings, frame, converged)
         self._converged = converged
         self.last_seconds = {"total": time.perf_counter() - clock, **frame.seconds}
@@ -90,4 +90,6 @@ class LightspeedRenderPass:
             buffer.write(pixels, frame.level, converged)
 
     def is_converged(self) -> bool:
-        return self._converged
+        """The last execution reached the configured level and no edit has
+        arrived since (an edit the next execution will see counts)."""
+        return self._converged and not self.scene_delegate.has_pending_changes()

@@ -118,6 +118,11 @@ class SceneDelegate(abc.ABC):
     def sync(self) -> None:
         """Turn the host's pending notifications into dirty bits."""
 
+    def has_pending_changes(self) -> bool:
+        """Edits made since the last `sync` - notifications not yet turned
+        into dirty bits, or dirty bits not yet taken."""
+        return self.change_tracker.pending()
+
     def resync(self) -> None:
         """Re-read everything the bake freezes (called before a re-bake);
         a delegate that answers every query live has nothing to do."""

@@ -117,6 +117,9 @@ class UsdSceneDelegate(SceneDelegate):
         self._pending.extend((str(p), True) for p in notice.GetResyncedPaths())
         self._pending.extend((str(p), False) for p in notice.GetChangedInfoOnlyPaths())
 
+    def has_pending_changes(self) -> bool:
+        return bool(self._pending) or self.change_tracker.pending()
+
     def sync(self) -> None:
         pending, self._pending = self._pending, []
         for path, resynced in pending:

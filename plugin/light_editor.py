@@ -233,6 +233,10 @@ def build_editor(stage_path: str, *, camera: str | None = None,
             clock = time.perf_counter()
             self.makeCurrent()
             try:
+                # Qt leaves its own state in its context (a scissor box among
+                # it): the graph's passes start from GL defaults.
+                self.ctx.scissor = None
+                self.ctx.disable(self.ctx.DEPTH_TEST | self.ctx.CULL_FACE | self.ctx.BLEND)
                 self.render_pass.execute([AovBinding(COLOR, self.color)])
             finally:
                 self.doneCurrent()

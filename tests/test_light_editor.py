@@ -1,0 +1,133 @@
+"""The light editor (`lightspeed view`) driven as an artist drives it, under
+Xvfb (issue 7).
+
+The demo stage opens in the window; a key press on the intensity slider
+(QTest) edits the key light; once the preview converges the viewport's image
+is brighter where that light reaches and equals `lightspeed preview` run
+with the same edit; undo brings the previous image back; saving writes the
+lighting layer - never the shot - and a second window on the reopened stage
+shows the edit again.  A screenshot of the window after the scripted edit
+goes to pytest's cache folder (``.pytest_cache/d/lightspeed-screenshots``).
+
+An X server is needed: the test uses $DISPLAY when it answers, else starts
+Xvfb (bootstrap.sh installs it), and is skipped - saying why - only when
+neither works or PySide6 is not installed.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from lightspeed.cli import main as lightspeed_main
+from lightspeed.stage_render_testing import read_exr_rgba
+
+KEY = "/World/Lights/Key"
+RESOLUTION = (96, 54)
+
+
+def _x_server_answers(display: str) -> bool:
+    probe = shutil.which("xdpyinfo")
+    if probe is None:
+        return bool(display)
+    return subprocess.run([probe, "-display", display], capture_output=True).returncode == 0
+
+
+@pytest.fixture(scope="module")
+def x_display():
+    pytest.importorskip("PySide6", reason="the light editor needs PySide6 (the [viewer] extra)")
+    if os.environ.get("DISPLAY") and _x_server_answers(os.environ["DISPLAY"]):
+        yield os.environ["DISPLAY"]
+        return
+    xvfb = shutil.which("Xvfb")
+    if xvfb is None:
+        pytest.skip("no X server: $DISPLAY is unset and Xvfb is not installed "
+                    "(apt-get install xvfb)")
+    read, write = os.pipe()
+    server = subprocess.Popen([xvfb, "-displayfd", str(write), "-screen", "0", "1600x900x24",
+                               "-nolisten", "tcp"], pass_fds=(write,),
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    os.close(write)
+    number = os.read(read, 64).decode().strip()
+    os.close(read)
+    if not number:
+        server.kill()
+        pytest.skip("Xvfb did not start")
+    previous = {k: os.environ.get(k) for k in ("DISPLAY", "QT_QPA_PLATFORM")}
+    os.environ.update(DISPLAY=f":{number}", QT_QPA_PLATFORM="xcb")
+    yield os.environ["DISPLAY"]
+    for key, value in previous.items():
+        if value is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = value
+    server.terminate()
+    server.wait(timeout=10)
+
+
+@pytest.fixture(scope="module")
+def shot(tmp_path_factory):
+    from lightspeed.demo_stage import build_demo_stage
+
+    return str(build_demo_stage(tmp_path_factory.mktemp("editor")))
+
+
+@pytest.fixture(scope="module")
+def session(x_display, shot, tmp_path_factory, request):
+    """The scripted session (light_editor_session.py) in its own process."""
+    out = tmp_path_factory.mktemp("session")
+    original = open(shot, "rb").read()
+    script = os.path.join(os.path.dirname(__file__), "light_editor_session.py")
+    run = subprocess.run([sys.executable, script, shot, str(out), *map(str, RESOLUTION)],
+                         capture_output=True, text=True, timeout=1200,
+                         env={**os.environ, "DISPLAY": x_display, "QT_QPA_PLATFORM": "xcb"})
+    assert run.returncode == 0, run.stderr[-3000:]
+    folder = request.config.cache.mkdir("lightspeed-screenshots")
+    screenshot = os.path.join(folder, "light_editor.png")
+    shutil.copyfile(out / "light_editor.png", screenshot)
+    images = dict(np.load(out / "session.npz"))
+    facts = json.loads((out / "session.json").read_text())
+    return {**images, **facts, "screenshot": screenshot,
+            "shot_unchanged": open(shot, "rb").read() == original}
+
+
+def test_the_slider_edit_brightens_the_lit_region(session):
+    assert session["value"] > session["old"]
+    change = session["after"][..., :3] - session["before"][..., :3]
+    assert change.min() > -1e-5  # more key light darkens nothing
+    lit = change.max(axis=-1) > 1e-3
+    assert 0.05 < lit.mean() < 1.0  # the key's cone, not the whole frame
+    assert os.path.getsize(session["screenshot"]) > 10_000
+    assert "converged" in session["status"] and "bake current" in session["status"]
+
+
+def test_the_converged_viewport_equals_lightspeed_preview_with_the_same_edit(session, shot,
+                                                                              tmp_path):
+    out = tmp_path / "preview.exr"
+    code = lightspeed_main(["preview", shot, "--res", "x".join(map(str, RESOLUTION)),
+                            "--samples", "1",
+                            "--set", f"{KEY}.inputs:intensity={session['value']!r}",
+                            "--out", str(out), "--png", str(tmp_path / "preview.png"),
+                            "--json"])
+    assert code == 0
+    np.testing.assert_allclose(session["after"], read_exr_rgba(str(out)), atol=1e-5)
+
+
+def test_undo_restores_the_previous_image_and_redo_the_edit(session):
+    assert session["undone_value"] == session["old"]
+    np.testing.assert_allclose(session["undone"], session["before"], atol=1e-5)
+    np.testing.assert_allclose(session["redone"], session["after"], atol=1e-5)
+
+
+def test_saving_writes_the_lighting_layer_and_reopening_shows_the_edit(session, shot):
+    from lightspeed.lighting_layer import lighting_layer_path
+
+    assert os.path.isfile(lighting_layer_path(shot))
+    assert session["shot_unchanged"]  # the shot itself is never written
+    assert session["reopened_value"] == session["value"]
+    np.testing.assert_allclose(session["reopened"], session["after"], atol=1e-5)
