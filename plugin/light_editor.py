@@ -188,7 +188,7 @@ def build_editor(stage_path: str, *, camera: str | None = None,
     class PreviewViewport(QOpenGLWidget):
         """The preview in Qt's GL context (see the module docstring)."""
 
-        frame_shown = QtCore.Signal(str)
+        frame_shown = QtCore.Signal(str, int)  # level, graph version shown
 
         def __init__(self, lighting: LightingLayer, parent=None):
             super().__init__(parent)
@@ -268,7 +268,7 @@ def build_editor(stage_path: str, *, camera: str | None = None,
             self.quad["u_display"] = 0
             self.quad["u_gamma"] = float(self.gamma)
             self.vao.render(self.ctx.TRIANGLE_STRIP, vertices=4)
-            self.frame_shown.emit(self.render_pass.level)
+            self.frame_shown.emit(self.render_pass.level, session.graph._version)
 
         def _display_texture(self, session):
             from lightspeed.graph.display_transform import DisplayTransform
@@ -468,7 +468,9 @@ def build_editor(stage_path: str, *, camera: str | None = None,
         def _on_stage(self, notice, sender) -> None:
             # A light added, removed or renamed: the list follows (later,
             # outside USD's notice delivery).
-            if notice.GetResyncedPaths():
+            # (A first opinion on an input resyncs only that property: the
+            # panel - and the slider being dragged - stays.)
+            if any(p.IsPrimPath() or p.IsAbsoluteRootPath() for p in notice.GetResyncedPaths()):
                 QtCore.QTimer.singleShot(0, self.refresh_lights)
             self.viewport.timer.setInterval(0)
 
