@@ -55,6 +55,7 @@ def main(stage: str, out: str, width: int, height: int) -> None:
     facts["value"] = attribute.Get()
     images["after"] = window.viewport.color.resolve()
     window.grab().save(os.path.join(out, "light_editor.png"))
+    window.refresh_status()  # the status line updates on its own timer
     facts["status"] = window.status.text()
     action(window, "undo")
     converge(window)
