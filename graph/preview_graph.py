@@ -50,9 +50,6 @@ MAX_ACTIVE_LIGHTS = 4
 # Taking a light out of the base subtracts its contribution; after this
 # many subtractions the base is rebuilt so float32 rounding cannot pile up.
 MAX_SUBTRACTIONS = 16
-# What a refresh step says (see `_refresh_steps`): abandoning it here is safe.
-SAFE, UNSAFE = True, False
-_DONE = object()
 
 
 def _in_context(method):
@@ -127,7 +124,6 @@ class LevelCache:
         self.active: OrderedDict[str, _ActiveLight] = OrderedDict()
         self.subtractions = 0
         self.initialized = False
-        self.base_valid = False  # the base texture holds what base_states say
 
     def _target(self) -> tuple[Any, Any]:
         tex = self.ctx.texture(self.size, 4, dtype="f4")
@@ -230,7 +226,6 @@ class PreviewGraph:
         self._display: DisplayTransform | None = None
         self._display_key: tuple = ()
         self._light_groups: dict[str, dict[str, _LightGroup]] = {}
-        self._pending: tuple[str, Any] | None = None  # a level `render` is part-way through
         self.setup_seconds = time.perf_counter() - clock
 
     # ------------------------------------------------------------ set-up
@@ -342,9 +337,6 @@ class PreviewGraph:
         self._reset_caches()
 
     def _reset_caches(self) -> None:
-        if self._pending is not None:
-            self._pending[1].close()
-            self._pending = None
         for lv in self.levels.values():
             size = lv.cache.size[0] * lv.cache.size[1]
             lv.cache.release()
@@ -391,79 +383,38 @@ class PreviewGraph:
     def render_level(self, name: str) -> np.ndarray:
         """Level ``name`` brought up to date and resolved: (h, w, 4)."""
         lv = self.levels[name]
-        if self._pending is not None and self._pending[0] == name:
-            for _ in self._pending[1]:  # finish what `render` started
-                pass
-            self._pending = None
         if lv.version != self._version or lv.image is None:
-            for _ in self._level_steps(name, lv):
-                pass
+            self._refresh(name, lv)
+            lv.resolve.run(lv.cache.total, self.exposure)
+            lv.image = lv.resolve.read()
+            lv.version = self._version
+            self._drop_unused_shadow_maps()
         return lv.image
-
-    def _level_steps(self, name: str, lv: _Level):
-        """Bring ``lv`` up to date, a GPU pass per step; the level counts as
-        current for the graph version it started at."""
-        version = self._version
-        yield from self._refresh_steps(name, lv)
-        yield UNSAFE
-        lv.resolve.run(lv.cache.total, self.exposure)
-        lv.image = lv.resolve.read()
-        lv.version = version
-        self._drop_unused_shadow_maps()
 
     @_in_context
     def render(self, budget_ms: float | None = None, last_level: str = LEVELS[-1]
                ) -> ProgressiveFrame:
         """Refine progressively within ``budget_ms`` (None: to the end): the
         levels not yet current, up to ``last_level``, are brought up to date
-        coarse first; ``converged`` once ``last_level`` is current.  The
-        first image (no level current yet) is always finished; after that a
-        level may be spread over calls, a GPU pass at a time, so a call
-        overruns its budget by at most one pass - and always makes one."""
+        coarse first; at least one level is done per call; ``converged``
+        once ``last_level`` is current."""
         start = time.perf_counter()
         seconds: dict[str, float] = {}
         best = None
-        worked = False
-
-        def over_budget() -> bool:
-            return budget_ms is not None and (time.perf_counter() - start) * 1000.0 >= budget_ms
-
         for name in LEVELS[:LEVELS.index(last_level) + 1]:
             lv = self.levels[name]
             if lv.version == self._version and lv.image is not None:
                 best = name
                 continue
-            if best is not None and worked and over_budget():
+            if seconds and budget_ms is not None and \
+                    (time.perf_counter() - start) * 1000.0 >= budget_ms:
                 break
             clock = time.perf_counter()
-            if self._pending is not None and self._pending[0] != name:
-                self._abandon_pending()  # a coarser level went stale: it comes first
-            if self._pending is None:
-                self._pending = (name, self._level_steps(name, lv))
-            finished = False
-            while not finished:
-                finished = next(self._pending[1], _DONE) is _DONE
-                worked = True
-                self.ctx.finish()  # llvmpipe draws lazily: time what was drawn
-                if finished:
-                    self._pending = None
-                elif best is not None and over_budget():
-                    break  # the rest of this level in the next call
-            seconds[name] = seconds.get(name, 0.0) + time.perf_counter() - clock
-            if not finished:
-                break
+            self.render_level(name)
+            self.ctx.finish()
+            seconds[name] = time.perf_counter() - clock
             best = name
         return ProgressiveFrame(self.levels[best].image, best, best == last_level, seconds)
-
-    def _abandon_pending(self) -> None:
-        """Stop the level `render` is spreading over calls, at a safe step
-        (its cache repairs what is half done on its next refresh)."""
-        name, steps = self._pending
-        for safe in steps:
-            if safe:
-                break
-        steps.close()
-        self._pending = None
 
     @_in_context
     def display_image(self, name: str, *, config_path: str | None = None,
@@ -508,8 +459,7 @@ class PreviewGraph:
                 for i in range(len(self.blocks)):
                     self._shade_ambient(name, lv, i, group.fbo)
             else:
-                for _ in self._shade_light(name, lv, light, group.fbo):
-                    pass
+                self._shade_light(name, lv, light, group.fbo)
             lv.resolve.run(group.texture, self.exposure)
             group.image, group.state, resolved = lv.resolve.read(), state, True
         for key in [k for k in groups if k != UNLIT_GROUP and k not in self.lights]:
@@ -540,96 +490,72 @@ class PreviewGraph:
             fresh.cache.release()
 
     # ------------------------------------------------------- light cache
-    # The refresh of a level is a generator of GPU passes, so `render` can
-    # spread a level over several calls (a host's UI thread stays free).
-    # It yields SAFE where it may be abandoned: the cache's bookkeeping then
-    # describes its textures (a light half subtracted marks the base
-    # invalid, a light half shaded has no hash), and the next refresh
-    # repairs whatever was left half done.
     def _refresh(self, name: str, lv: _Level) -> None:
-        for _ in self._refresh_steps(name, lv):
-            pass
-
-    def _refresh_steps(self, name: str, lv: _Level):
         cache = lv.cache
         hashes = {i: b.parameter_hash() for i, b in enumerate(self.blocks)}
         if not cache.initialized:
-            cache.base_members = {p: li.content_hash for p, li in self.lights.items()}
-            cache.base_states = dict(self.lights)
-            cache.material_hashes = dict(hashes)
-            cache.base_valid = False
-            cache.initialized = True
-        if not cache.base_valid:
-            yield from self._rebuild_base(name, lv)
-        for i in [i for i, h in hashes.items() if cache.material_hashes.get(i) != h]:
-            yield from self._reshade_block(name, lv, i)
-            cache.material_hashes[i] = hashes[i]
-            yield SAFE
-        yield from self._refresh_lights(name, lv)
-        if cache.subtractions > MAX_SUBTRACTIONS:
-            yield from self._rebuild_base(name, lv)
+            self._rebuild_base(name, lv, hashes)
+        else:
+            dirty = [i for i, h in hashes.items() if cache.material_hashes.get(i) != h]
+            for i in dirty:
+                self._reshade_block(name, lv, i)
+                cache.material_hashes[i] = hashes[i]
+            self._refresh_lights(name, lv)
+            if cache.subtractions > MAX_SUBTRACTIONS:
+                self._rebuild_base(name, lv, hashes)
         cache.total_fbo.clear(0.0, 0.0, 0.0, 0.0)
         self.sum_node.run(cache.base, cache.total_fbo)
         for entry in cache.active.values():
             self.sum_node.run(entry.texture, cache.total_fbo)
 
-    def _rebuild_base(self, name: str, lv: _Level):
+    def _rebuild_base(self, name: str, lv: _Level, hashes: dict[int, str]) -> None:
         cache = lv.cache
-        cache.base_valid = False
         cache.base_fbo.clear(0.0, 0.0, 0.0, 0.0)
         for i in range(len(self.blocks)):
             self._shade_ambient(name, lv, i, cache.base_fbo)
-            yield UNSAFE
-        for light in list(cache.base_states.values()):
-            yield from self._shade_light(name, lv, light, cache.base_fbo)
-        cache.base_valid = True
+        if not cache.initialized:
+            cache.base_members = {p: li.content_hash for p, li in self.lights.items()}
+            cache.base_states = dict(self.lights)
+            cache.initialized = True
+        for light in cache.base_states.values():
+            self._shade_light(name, lv, light, cache.base_fbo)
+        cache.material_hashes = dict(hashes)
         cache.subtractions = 0
-        yield SAFE
 
-    def _refresh_lights(self, name: str, lv: _Level):
+    def _refresh_lights(self, name: str, lv: _Level) -> None:
         cache = lv.cache
         for path in list(cache.base_members):
             light = self.lights.get(path)
             if light is not None and light.content_hash == cache.base_members[path]:
                 continue
-            # Out of the base: subtract what it added there; its new state
-            # becomes an active light below.
-            cache.base_valid = False
-            yield from self._shade_light(name, lv, cache.base_states[path], cache.base_fbo,
-                                         subtract=True)
-            del cache.base_states[path], cache.base_members[path]
-            cache.base_valid = True
+            # Out of the base: subtract what it added there.
+            self._shade_light(name, lv, cache.base_states.pop(path), cache.base_fbo,
+                              subtract=True)
+            del cache.base_members[path]
             cache.subtractions += 1
-            yield SAFE
+            if light is not None:
+                self._shade_light(name, lv, light, cache.new_active(light).fbo)
         for path in list(cache.active):
             entry = cache.active[path]
             light = self.lights.get(path)
             if light is None:
                 cache.drop_active(path)
             elif light.content_hash != entry.hash:
-                entry.hash = None  # half shaded until the last pass
                 entry.fbo.clear(0.0, 0.0, 0.0, 0.0)
-                yield from self._shade_light(name, lv, light, entry.fbo)
+                self._shade_light(name, lv, light, entry.fbo)
                 entry.hash, entry.light = light.content_hash, light
                 cache.active.move_to_end(path)
-                yield SAFE
-        for path, light in list(self.lights.items()):
+        for path, light in self.lights.items():
             if path not in cache.base_members and path not in cache.active:
-                entry = cache.new_active(light)
-                entry.hash = None
-                yield from self._shade_light(name, lv, light, entry.fbo)
-                entry.hash = light.content_hash
-                yield SAFE
+                self._shade_light(name, lv, light, cache.new_active(light).fbo)
         while len(cache.active) > MAX_ACTIVE_LIGHTS:
             path, entry = next(iter(cache.active.items()))
-            if entry.hash is None:
-                break  # never fold a half-shaded light into the base
             self.sum_node.run(entry.texture, cache.base_fbo)
             cache.base_members[path] = entry.hash
             cache.base_states[path] = entry.light
             cache.drop_active(path)
 
-    def _reshade_block(self, name: str, lv: _Level, i: int):
+    def _reshade_block(self, name: str, lv: _Level, i: int) -> None:
         """A material's editable parameters changed: its rows of every
         texture of the cache are shaded again, with every light."""
         cache = lv.cache
@@ -637,20 +563,13 @@ class PreviewGraph:
         if count == 0:
             return
         rect = (0, row0, RADIANCE_WIDTH, -(-count // RADIANCE_WIDTH))
-        cache.base_valid = False
         cache.base_fbo.clear(0.0, 0.0, 0.0, 0.0, viewport=rect)
         self._shade_ambient(name, lv, i, cache.base_fbo)
-        yield UNSAFE
-        for light in list(cache.base_states.values()):
+        for light in cache.base_states.values():
             self._shade_block_light(name, lv, i, light, cache.base_fbo)
-            yield UNSAFE
-        cache.base_valid = True
-        for entry in list(cache.active.values()):
-            shaded_with, entry.hash = entry.hash, None
+        for entry in cache.active.values():
             entry.fbo.clear(0.0, 0.0, 0.0, 0.0, viewport=rect)
             self._shade_block_light(name, lv, i, entry.light, entry.fbo)
-            entry.hash = shaded_with
-            yield UNSAFE
 
     def _shade_ambient(self, name: str, lv: _Level, i: int, target: Any) -> None:
         block = self.blocks[i]
@@ -663,11 +582,9 @@ class PreviewGraph:
         self.samples_shaded += count
 
     def _shade_light(self, name: str, lv: _Level, light: PreviewLight, target: Any,
-                     subtract: bool = False):
-        """One light over every block, a pass (and a step) per block."""
+                     subtract: bool = False) -> None:
         for i in range(len(self.blocks)):
             self._shade_block_light(name, lv, i, light, target, subtract)
-            yield UNSAFE
 
     def _shade_block_light(self, name: str, lv: _Level, i: int, light: PreviewLight,
                            target: Any, subtract: bool = False) -> None:
@@ -690,9 +607,6 @@ class PreviewGraph:
     # ---------------------------------------------------------- lifetime
     def release(self) -> None:
         with self.ctx:
-            if self._pending is not None:
-                self._pending[1].close()
-                self._pending = None
             for groups in self._light_groups.values():
                 for group in groups.values():
                     self._release_group(group)

@@ -77,8 +77,8 @@ REFERENCE_TARGET_SPEEDUP = 100.0
 # A level whose brightness, shadows off, is further than this from the
 # final's is reported as a problem (the 1%).
 BRIGHTNESS_TOLERANCE = 0.01
-# render(budget) calls allowed per level before it counts as not progressing;
-MAX_CALLS_PER_LEVEL = 64  # a level may span calls (one GPU pass at least per call)
+# render(budget) calls allowed per level before it counts as not progressing.
+MAX_CALLS_PER_LEVEL = 4
 
 
 # ------------------------------------------------------------------ options
