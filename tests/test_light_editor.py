@@ -32,10 +32,20 @@ RESOLUTION = (96, 54)
 
 
 def _x_server_answers(display: str) -> bool:
-    probe = shutil.which("xdpyinfo")
-    if probe is None:
-        return bool(display)
-    return subprocess.run([probe, "-display", display], capture_output=True).returncode == 0
+    """Whether a local X server listens on ``display`` (":N" or ":N.S")."""
+    import socket
+
+    number = display.partition(":")[2].partition(".")[0]
+    if not display.startswith(":") or not number.isdigit():
+        return bool(display)  # a remote display: trust it
+    probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        probe.connect(f"/tmp/.X11-unix/X{number}")
+        return True
+    except OSError:
+        return False
+    finally:
+        probe.close()
 
 
 @pytest.fixture(scope="module")
