@@ -18,6 +18,17 @@ import numpy as np
 KEY = "/World/Lights/Key"
 
 
+def _rgb(qimage) -> np.ndarray:
+    """A QImage's pixels as (h, w, 3) uint8."""
+    from PySide6.QtGui import QImage
+
+    image = qimage.convertToFormat(QImage.Format_RGB888)
+    row = image.bytesPerLine()
+    data = np.frombuffer(image.constBits(), np.uint8, row * image.height())
+    return data.reshape(image.height(), row)[:, :3 * image.width()].reshape(
+        image.height(), image.width(), 3).copy()
+
+
 def main(stage: str, out: str, width: int, height: int) -> None:
     from lightspeed.light_editor import build_editor, require_qt, set_default_surface_format
 
@@ -64,6 +75,24 @@ def main(stage: str, out: str, width: int, height: int) -> None:
     action(window, "redo")
     converge(window)
     images["redone"] = window.viewport.color.resolve()
+    # Compare modes: the reference renders in the background, then the wipe
+    # and the heat map are drawn from it.
+    window.compare.setCurrentText("wipe")
+    start = time.perf_counter()
+    while window.viewport.reference_state != "ready":
+        app.processEvents()
+        if time.perf_counter() - start > 600:
+            raise SystemExit("the reference render did not finish")
+        time.sleep(0.01)
+    app.processEvents()
+    images["reference"] = window.viewport.reference
+    images["wipe"] = _rgb(window.viewport.grabFramebuffer())
+    window.compare.setCurrentText("heat map")
+    app.processEvents()
+    images["heat_map"] = _rgb(window.viewport.grabFramebuffer())
+    window.compare.setCurrentText("preview")
+    app.processEvents()
+    images["preview_shown"] = _rgb(window.viewport.grabFramebuffer())
     action(window, "save")
     window.close()
     again = build_editor(stage, resolution=(width, height), samples=1)

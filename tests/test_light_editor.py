@@ -20,6 +20,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -65,7 +66,10 @@ def x_display():
     os.close(write)
     number = os.read(read, 64).decode().strip()
     os.close(read)
-    if not number:
+    deadline = time.monotonic() + 20.0
+    while number and not _x_server_answers(f":{number}") and time.monotonic() < deadline:
+        time.sleep(0.05)  # ready, it said; wait until it also answers
+    if not number or not _x_server_answers(f":{number}"):
         server.kill()
         pytest.skip("Xvfb did not start")
     previous = {k: os.environ.get(k) for k in ("DISPLAY", "QT_QPA_PLATFORM")}
@@ -93,9 +97,14 @@ def session(x_display, shot, tmp_path_factory, request):
     out = tmp_path_factory.mktemp("session")
     original = open(shot, "rb").read()
     script = os.path.join(os.path.dirname(__file__), "light_editor_session.py")
-    run = subprocess.run([sys.executable, script, shot, str(out), *map(str, RESOLUTION)],
-                         capture_output=True, text=True, timeout=1200,
-                         env={**os.environ, "DISPLAY": x_display, "QT_QPA_PLATFORM": "xcb"})
+    for attempt in range(3):
+        run = subprocess.run([sys.executable, script, shot, str(out), *map(str, RESOLUTION)],
+                             capture_output=True, text=True, timeout=1200,
+                             env={**os.environ, "DISPLAY": x_display, "QT_QPA_PLATFORM": "xcb"})
+        # A fresh Xvfb now and then refuses the very first client.
+        if "could not connect to display" not in run.stderr:
+            break
+        time.sleep(1.0)
     assert run.returncode == 0, run.stderr[-3000:]
     folder = request.config.cache.mkdir("lightspeed-screenshots")
     screenshot = os.path.join(folder, "light_editor.png")
@@ -141,3 +150,23 @@ def test_saving_writes_the_lighting_layer_and_reopening_shows_the_edit(session, 
     assert session["shot_unchanged"]  # the shot itself is never written
     assert session["reopened_value"] == session["value"]
     np.testing.assert_allclose(session["reopened"], session["after"], atol=1e-5)
+
+
+def test_the_compare_modes_show_the_reference_beside_the_preview(session):
+    """The reference (rendered in the background for the edited lights) is
+    close to the converged preview - they differ by shadow maps against
+    ray-traced shadows - and the wipe and heat map views differ from the
+    plain preview where they should."""
+    reference, preview = session["reference"], session["after"]
+    assert reference.shape == preview.shape
+    error = np.abs(reference[..., :3] - preview[..., :3]).mean() / reference[..., :3].mean()
+    assert error < 0.15
+    shown, wipe = session["preview_shown"].astype(int), session["wipe"].astype(int)
+    half = shown.shape[1] // 2
+    right = slice(half + 10, None)
+    # The right of the split is the preview (through an 8-bit copy: a few
+    # code values), the left the reference.
+    same_side = np.abs(wipe[:, right] - shown[:, right]).mean()
+    assert same_side < 4.0
+    assert np.abs(wipe[:, :half - 10] - shown[:, :half - 10]).mean() > same_side
+    assert np.abs(session["heat_map"].astype(int) - shown).mean() > 5.0
