@@ -64,8 +64,16 @@ def x_display():
                                "-nolisten", "tcp"], pass_fds=(write,),
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     os.close(write)
-    number = os.read(read, 64).decode().strip()
+    # Read up to the newline: Xvfb may write the number and the newline
+    # separately, and dies if the pipe is closed in between.
+    text = b""
+    while not text.endswith(b"\n"):
+        chunk = os.read(read, 64)
+        if not chunk:
+            break
+        text += chunk
     os.close(read)
+    number = text.decode().strip()
     deadline = time.monotonic() + 20.0
     while number and not _x_server_answers(f":{number}") and time.monotonic() < deadline:
         time.sleep(0.05)  # ready, it said; wait until it also answers
@@ -97,14 +105,9 @@ def session(x_display, shot, tmp_path_factory, request):
     out = tmp_path_factory.mktemp("session")
     original = open(shot, "rb").read()
     script = os.path.join(os.path.dirname(__file__), "light_editor_session.py")
-    for attempt in range(3):
-        run = subprocess.run([sys.executable, script, shot, str(out), *map(str, RESOLUTION)],
-                             capture_output=True, text=True, timeout=1200,
-                             env={**os.environ, "DISPLAY": x_display, "QT_QPA_PLATFORM": "xcb"})
-        # A fresh Xvfb now and then refuses the very first client.
-        if "could not connect to display" not in run.stderr:
-            break
-        time.sleep(1.0)
+    run = subprocess.run([sys.executable, script, shot, str(out), *map(str, RESOLUTION)],
+                         capture_output=True, text=True, timeout=1200,
+                         env={**os.environ, "DISPLAY": x_display, "QT_QPA_PLATFORM": "xcb"})
     assert run.returncode == 0, run.stderr[-3000:]
     folder = request.config.cache.mkdir("lightspeed-screenshots")
     screenshot = os.path.join(folder, "light_editor.png")
