@@ -109,9 +109,11 @@ def session(x_display, shot, tmp_path_factory, request):
                          capture_output=True, text=True, timeout=1200,
                          env={**os.environ, "DISPLAY": x_display, "QT_QPA_PLATFORM": "xcb"})
     assert run.returncode == 0, run.stderr[-3000:]
-    folder = request.config.cache.mkdir("lightspeed-screenshots")
+    cache = getattr(request.config, "cache", None)  # None under -p no:cacheprovider
+    folder = cache.mkdir("lightspeed-screenshots") if cache is not None else str(out)
     screenshot = os.path.join(folder, "light_editor.png")
-    shutil.copyfile(out / "light_editor.png", screenshot)
+    if os.path.abspath(screenshot) != os.path.abspath(out / "light_editor.png"):
+        shutil.copyfile(out / "light_editor.png", screenshot)
     images = dict(np.load(out / "session.npz"))
     facts = json.loads((out / "session.json").read_text())
     return {**images, **facts, "screenshot": screenshot,
