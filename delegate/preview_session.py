@@ -248,8 +248,7 @@ class PreviewSession:
     def add_light(self, light: Light) -> None:
         if light.path in self.scene_lights:
             raise LightspeedError(f"{light.path}: the preview already has this light")
-        index = max((i for i, _ in self.scene_lights.values()), default=-1) + 1
-        self._replace_light(light, index)
+        self.update_light(light)
 
     def remove_light(self, path: str) -> None:
         self._light(path)

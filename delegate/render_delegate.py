@@ -79,6 +79,17 @@ SETTING_DESCRIPTORS = (
 _DESCRIPTORS = {d.key: d for d in SETTING_DESCRIPTORS}
 
 
+def bake_settings_for(settings: dict[str, Any] | None) -> BakeSettings:
+    """The `BakeSettings` render settings ask for (defaults for the rest)."""
+    s = {**{d.key: d.default for d in SETTING_DESCRIPTORS}, **(settings or {})}
+    resolution = s["lightspeed:resolution"]
+    return BakeSettings(resolution=tuple(resolution) if resolution else None,
+                        samples=int(s["lightspeed:samples"]),
+                        light_samples=int(s["lightspeed:lightSamples"]),
+                        shading_rate=float(s["lightspeed:shadingRate"]),
+                        editable=tuple(s["lightspeed:editable"]))
+
+
 class LightspeedRenderDelegate:
     """A render delegate for one shot of one scene delegate; see the module
     docstring.  ``ctx``: a host's current moderngl context (a Qt viewport's);
@@ -148,12 +159,7 @@ class LightspeedRenderDelegate:
         return _DESCRIPTORS[key]
 
     def bake_settings(self) -> BakeSettings:
-        samples = int(self.settings["lightspeed:samples"])
-        resolution = self.settings["lightspeed:resolution"]
-        return BakeSettings(resolution=tuple(resolution) if resolution else None, samples=samples,
-                            light_samples=int(self.settings["lightspeed:lightSamples"]),
-                            shading_rate=float(self.settings["lightspeed:shadingRate"]),
-                            editable=tuple(self.settings["lightspeed:editable"]))
+        return bake_settings_for(self.settings)
 
     # ---------------------------------------------------------------- AOVs
     def get_default_aov_descriptor(self, name: str) -> AovDescriptor:

@@ -206,6 +206,7 @@ def build_editor(stage_path: str, *, camera: str | None = None,
             self._display_key = None
             self._overlay = None
             self.tick_seconds: list[float] = []
+            self._shown: tuple | None = None  # (level, graph version) last painted
             self.timer = QtCore.QTimer(self)
             self.timer.timeout.connect(self.tick)
 
@@ -233,15 +234,14 @@ def build_editor(stage_path: str, *, camera: str | None = None,
             clock = time.perf_counter()
             self.makeCurrent()
             try:
-                # Qt leaves its own state in its context (a scissor box among
-                # it): the graph's passes start from GL defaults.
-                self.ctx.scissor = None
-                self.ctx.disable(self.ctx.DEPTH_TEST | self.ctx.CULL_FACE | self.ctx.BLEND)
                 self.render_pass.execute([AovBinding(COLOR, self.color)])
             finally:
                 self.doneCurrent()
             self.tick_seconds.append(time.perf_counter() - clock)
-            if self.delegate.session is not None:
+            session = self.delegate.session
+            shown = None if session is None else (self.render_pass.level, session.graph._version)
+            if shown is not None and shown != self._shown:
+                self._shown = shown  # repaint only a new image (settings repaint themselves)
                 self.update()
             # Idle when converged; a notice (an edit) restarts the timer.
             self.timer.setInterval(50 if self.render_pass.is_converged() else 0)
@@ -522,23 +522,22 @@ def build_editor(stage_path: str, *, camera: str | None = None,
             self.light_list.blockSignals(False)
             self._apply_mute()
 
-        def add_light(self) -> None:
-            schema = self.add_type.currentText()
-            base = f"/World/Lights/New{schema}"
+        def _free_path(self, base: str) -> str:
+            """``base``, or ``base2``, ``base3``... the first no prim uses."""
             path, n = base, 1
             while self.lighting.stage.GetPrimAtPath(path):
                 n += 1
                 path = f"{base}{n}"
-            self.lighting.add_light(path, schema)
+            return path
+
+        def add_light(self) -> None:
+            schema = self.add_type.currentText()
+            self.lighting.add_light(self._free_path(f"/World/Lights/New{schema}"), schema)
 
         def duplicate_light(self) -> None:
             source = self.selected_light()
             if source:
-                path, n = f"{source}Copy", 1
-                while self.lighting.stage.GetPrimAtPath(path):
-                    n += 1
-                    path = f"{source}Copy{n}"
-                self.lighting.duplicate_light(source, path)
+                self.lighting.duplicate_light(source, self._free_path(f"{source}Copy"))
 
         def remove_light(self) -> None:
             source = self.selected_light()

@@ -47,7 +47,7 @@ def bake_current_shot(usdview_api: Any, settings: dict[str, Any] | None = None,
     from lightspeed.bake.bake_assets import bake_layer_path, write_bake
     from lightspeed.bake.bake_pipeline import bake_shot
     from lightspeed.bake.input_hashes import scene_input_hashes
-    from lightspeed.delegate.render_delegate import LightspeedRenderDelegate
+    from lightspeed.delegate.render_delegate import bake_settings_for
     from lightspeed.delegate.scene_sync import sync_stage
 
     stage, camera, frame = usdview_shot(usdview_api)
@@ -55,11 +55,7 @@ def bake_current_shot(usdview_api: Any, settings: dict[str, Any] | None = None,
     if not layer_path:
         raise LightspeedError("usdview's stage has no file on disk to bake beside (an "
                               "anonymous layer): save it first")
-    probe = LightspeedRenderDelegate(settings)
-    try:
-        bake_settings = probe.bake_settings()
-    finally:
-        probe.release()
+    bake_settings = bake_settings_for(settings)
     scene = sync_stage(stage, frame=frame, camera_path=camera,
                        motion_samples=bake_settings.samples ** 2)
     bake, _ = bake_shot(scene, bake_settings, progress=progress)
