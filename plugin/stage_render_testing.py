@@ -99,18 +99,23 @@ def flip_mean_error(result: np.ndarray, baseline: np.ndarray) -> float:
 
 
 def read_exr_rgba(path: str) -> np.ndarray:
-    """An EXR's RGBA (or Y) channels as (h, w, c) float32."""
+    """An EXR's RGBA (or Y) channels as (h, w, c) float32: of a multi-part EXR
+    (``lightspeed render``'s), those of the part ``beauty``, else of the first
+    part that has them."""
     import OpenEXR
 
+    seen: list[str] = []
     with OpenEXR.File(path) as f:  # the channels live only while the file is open
-        channels = {name: np.array(c.pixels) for name, c in f.channels().items()}
-    for names in (("R", "G", "B", "A"), ("R", "G", "B"), ("Y",)):
-        if all(n in channels for n in names):
-            return np.stack([channels[n].astype(np.float32) for n in names], -1)
-    for name in ("RGBA", "RGB"):
-        if name in channels:
-            return channels[name].astype(np.float32)
-    raise ValueError(f"{path}: no R, G, B (A) or Y channels (has {', '.join(channels)})")
+        for part in sorted(f.parts, key=lambda p: p.name() != "beauty"):  # stable: file order
+            channels = {name: np.array(c.pixels) for name, c in part.channels.items()}
+            for names in (("R", "G", "B", "A"), ("R", "G", "B"), ("Y",)):
+                if all(n in channels for n in names):
+                    return np.stack([channels[n].astype(np.float32) for n in names], -1)
+            for name in ("RGBA", "RGB"):
+                if name in channels:
+                    return channels[name].astype(np.float32)
+            seen += channels
+    raise ValueError(f"{path}: no R, G, B (A) or Y channels (has {', '.join(seen)})")
 
 
 def render_stage(stage_path: str, *, level: str = "final", aov: str = "color",
