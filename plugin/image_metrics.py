@@ -140,9 +140,24 @@ def _mean_flip(test: np.ndarray, ref: np.ndarray, bad: np.ndarray) -> float | No
         return None
     if bad.any():
         return float("inf")
-    from lightspeed.stage_render_testing import flip_mean_error
-
     return flip_mean_error(test, ref)
+
+
+def flip_mean_error(result: np.ndarray, baseline: np.ndarray) -> float:
+    """Mean HDR-FLIP error of ``result`` against ``baseline`` (linear RGB).
+    ValueError where HDR-FLIP is undefined (a reference darker than
+    `FLIP_MIN_LUMINANCE`: flip-evaluator would end the process)."""
+    if not flip_defined(baseline):
+        raise ValueError("HDR-FLIP is undefined for a black (or nearly black) reference")
+    try:
+        import flip_evaluator
+    except ImportError:
+        raise RuntimeError("a FLIP threshold needs the flip-evaluator package "
+                           "(pip install flip-evaluator)") from None
+    reference = np.ascontiguousarray(np.maximum(baseline[..., :3], 0.0), np.float32)
+    test = np.ascontiguousarray(np.maximum(result[..., :3], 0.0), np.float32)
+    _, mean, _ = flip_evaluator.evaluate(reference, test, "HDR", applyMagma=False)
+    return float(mean)
 
 
 def _rgb_pair(image: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -181,14 +196,33 @@ def _size(rgb: np.ndarray) -> str:
 
 # ------------------------------------------------------------------- files
 
+def read_exr_rgba(path: str) -> np.ndarray:
+    """An EXR's RGBA (or Y) channels as (h, w, c) float32: of a multi-part EXR
+    (``lightspeed render``'s), those of the part ``beauty``, else of the first
+    part that has them."""
+    import OpenEXR
+
+    seen: list[str] = []
+    with OpenEXR.File(path) as f:  # the channels live only while the file is open
+        for part in sorted(f.parts, key=lambda p: p.name() != "beauty"):  # stable: file order
+            channels = {name: np.array(c.pixels) for name, c in part.channels.items()}
+            for names in (("R", "G", "B", "A"), ("R", "G", "B"), ("Y",)):
+                if all(n in channels for n in names):
+                    return np.stack([channels[n].astype(np.float32) for n in names], -1)
+            for name in ("RGBA", "RGB"):
+                if name in channels:
+                    return channels[name].astype(np.float32)
+            seen += channels
+    raise ValueError(f"{path}: no R, G, B (A) or Y channels (has {', '.join(seen)})")
+
+
+
 def read_exr_rgb(path: str) -> np.ndarray:
     """An EXR's colour as (h, w, 3 or 4) float32 (RGB, with A when it has
     one); of a multi-part EXR such as ``lightspeed render``'s and
     ``lightspeed preview``'s, the part ``beauty``, else the first part with
     colour channels.  InputError naming the file when it is missing, not an
     EXR, or has no R, G, B channels."""
-    from lightspeed.stage_render_testing import read_exr_rgba
-
     if not os.path.isfile(path):
         raise InputError("no such EXR file", where=path)
     try:

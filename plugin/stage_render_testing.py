@@ -31,6 +31,8 @@ from typing import Any
 import numpy as np
 import pytest
 
+from lightspeed.image_metrics import flip_mean_error, read_exr_rgba  # noqa: F401 (API)
+
 UPDATE_OPTION = "--lightspeed-update-baselines"
 
 
@@ -83,39 +85,6 @@ def compare_images(result: np.ndarray, baseline: np.ndarray, *, fail: float = 1e
     return ImageComparison(not reasons, int(per_pixel.size), failed, warned, max_error,
                            mean_error, (int(worst[1]), int(worst[0])),
                            "; ".join(reasons) or "within thresholds")
-
-
-def flip_mean_error(result: np.ndarray, baseline: np.ndarray) -> float:
-    """Mean HDR-FLIP error of ``result`` against ``baseline`` (linear RGB)."""
-    try:
-        import flip_evaluator
-    except ImportError:
-        raise RuntimeError("a FLIP threshold needs the flip-evaluator package "
-                           "(pip install flip-evaluator)") from None
-    reference = np.ascontiguousarray(np.maximum(baseline[..., :3], 0.0), np.float32)
-    test = np.ascontiguousarray(np.maximum(result[..., :3], 0.0), np.float32)
-    _, mean, _ = flip_evaluator.evaluate(reference, test, "HDR", applyMagma=False)
-    return float(mean)
-
-
-def read_exr_rgba(path: str) -> np.ndarray:
-    """An EXR's RGBA (or Y) channels as (h, w, c) float32: of a multi-part EXR
-    (``lightspeed render``'s), those of the part ``beauty``, else of the first
-    part that has them."""
-    import OpenEXR
-
-    seen: list[str] = []
-    with OpenEXR.File(path) as f:  # the channels live only while the file is open
-        for part in sorted(f.parts, key=lambda p: p.name() != "beauty"):  # stable: file order
-            channels = {name: np.array(c.pixels) for name, c in part.channels.items()}
-            for names in (("R", "G", "B", "A"), ("R", "G", "B"), ("Y",)):
-                if all(n in channels for n in names):
-                    return np.stack([channels[n].astype(np.float32) for n in names], -1)
-            for name in ("RGBA", "RGB"):
-                if name in channels:
-                    return channels[name].astype(np.float32)
-            seen += channels
-    raise ValueError(f"{path}: no R, G, B (A) or Y channels (has {', '.join(seen)})")
 
 
 def render_stage(stage_path: str, *, level: str = "final", aov: str = "color",
