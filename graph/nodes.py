@@ -101,7 +101,8 @@ class ShadeNode(GraphNode):
     def run(self, channels: ChannelTextures, sample_list: Any, row0: int, count: int,
             target: Any, *, params: dict | None = None, light_bindings: dict | None = None,
             light_link: np.ndarray | None = None, light_index: int = 0,
-            subtract: bool = False, shadow: Any = None) -> None:
+            subtract: bool = False, shadow: Any = None,
+            uniform_key: Any = None) -> None:
         import moderngl
 
         if count == 0:
@@ -109,7 +110,7 @@ class ShadeNode(GraphNode):
         ctx = self.gpu.ctx
         program = self.compiled.program
         extra = self.gpu.bind(self.compiled, channels, params, light_bindings, light_link,
-                              light_index=light_index)
+                              light_index=light_index, uniform_key=uniform_key)
         unit = self.gpu.next_texture_unit
         if "u_sample_list" in program:  # a shader reading no channel has none
             sample_list.use(unit)
@@ -153,14 +154,20 @@ class ShadeNode(GraphNode):
 
 _SUM_SHADER = """#version 430 core
 uniform sampler2D u_radiance;
+uniform float u_scale;
+uniform bool u_absolute;
 layout(location = 0) out vec4 ls_color;
-void main() { ls_color = texelFetch(u_radiance, ivec2(gl_FragCoord.xy), 0); }
+void main() {
+    vec4 v = texelFetch(u_radiance, ivec2(gl_FragCoord.xy), 0);
+    ls_color = u_scale * (u_absolute ? abs(v) : v);
+}
 """
 
 
 class SumNode(GraphNode):
     """Adds one radiance texture onto another (same size): the light cache's
-    base plus each light being edited."""
+    base plus each light being edited.  Scaled and absolute, it also keeps
+    the cache's rounding-error bound (``scale`` = k ulps of ``|source|``)."""
 
     inputs = (Port("radiance", TEXTURE),)
     outputs = (Port("sum", TEXTURE),)
@@ -170,14 +177,21 @@ class SumNode(GraphNode):
         self.ctx = ctx
         self.program = ctx.program(vertex_shader=VERTEX_SHADER, fragment_shader=_SUM_SHADER)
         self.vao = ctx.vertex_array(self.program, [])
+        self.total_program: Any = None  # compiled on the first total pass
+        self.total_vao: Any = None
 
-    def run(self, source: Any, target: Any) -> None:
+    def run(self, source: Any, target: Any, *, scale: float = 1.0, absolute: bool = False,
+            viewport: tuple[int, int, int, int] | None = None) -> None:
+        """target += scale * (|source| if absolute else source), over
+        ``viewport`` (x, y, width, height; default all of it)."""
         import moderngl
 
         source.use(0)
         self.program["u_radiance"].value = 0
+        self.program["u_scale"].value = float(scale)
+        self.program["u_absolute"].value = bool(absolute)
         target.use()
-        target.viewport = (0, 0) + tuple(target.size)
+        target.viewport = viewport or (0, 0) + tuple(target.size)
         self.ctx.enable(moderngl.BLEND)
         self.ctx.blend_func = moderngl.ONE, moderngl.ONE
         self.ctx.blend_equation = moderngl.FUNC_ADD
@@ -185,9 +199,57 @@ class SumNode(GraphNode):
         self.ctx.disable(moderngl.BLEND)
         self.runs += 1
 
+    def run_total(self, sources: list[Any], target: Any) -> None:
+        """target = the sum of up to `MAX_SUM_SOURCES` textures, in one pass
+        (the same additions, in the same order, as blending them one by
+        one onto a cleared target)."""
+        import moderngl
+
+        if len(sources) > MAX_SUM_SOURCES:
+            raise ValueError(f"{len(sources)} textures: a total pass sums at most "
+                             f"{MAX_SUM_SOURCES}")
+        if self.total_program is None:
+            self.total_program = self.ctx.program(vertex_shader=VERTEX_SHADER,
+                                                  fragment_shader=_total_shader())
+            self.total_vao = self.ctx.vertex_array(self.total_program, [])
+        program = self.total_program
+        for unit, source in enumerate(sources):
+            source.use(unit)
+            program[f"u_radiance{unit}"].value = unit
+        for unit in range(len(sources), MAX_SUM_SOURCES):
+            sources[0].use(unit)  # every sampler bound, the unused ones unread
+            program[f"u_radiance{unit}"].value = unit
+        program["u_sources"].value = len(sources)
+        target.use()
+        target.viewport = (0, 0) + tuple(target.size)
+        self.ctx.disable(moderngl.BLEND)  # written, not blended: no clear needed
+        self.total_vao.render(moderngl.TRIANGLES, vertices=3)
+        self.runs += 1
+
     def release(self) -> None:
         self.vao.release()
         self.program.release()
+        if self.total_program is not None:
+            self.total_vao.release()
+            self.total_program.release()
+
+
+# The light cache's base and its active lights (graph/preview_graph.py).
+MAX_SUM_SOURCES = 5
+
+
+def _total_shader() -> str:
+    """Unrolled (llvmpipe runs rolled loops ~4x slower): each source is
+    added in turn while ``u_sources`` says it is there."""
+    lines = ["#version 430 core"]
+    lines += [f"uniform sampler2D u_radiance{i};" for i in range(MAX_SUM_SOURCES)]
+    lines += ["uniform int u_sources;", "layout(location = 0) out vec4 ls_color;",
+              "void main() {", "    ivec2 at = ivec2(gl_FragCoord.xy);",
+              "    vec4 sum = texelFetch(u_radiance0, at, 0);"]
+    lines += [f"    if (u_sources > {i}) sum += texelFetch(u_radiance{i}, at, 0);"
+              for i in range(1, MAX_SUM_SOURCES)]
+    lines += ["    ls_color = sum;", "}", ""]
+    return "\n".join(lines)
 
 
 _GATHER_SHADER = """#version 430 core

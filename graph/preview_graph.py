@@ -37,7 +37,7 @@ from lightspeed.specialize.gpu_evaluator import ChannelTextures, GpuEvaluator
 
 from .display_transform import DisplayTransform
 from .gl_context import headless_context, renderer_name
-from .nodes import RADIANCE_WIDTH, ResolveNode, ShadeNode, SumNode, compile_sample_list, \
+from .nodes import MAX_SUM_SOURCES, RADIANCE_WIDTH, ResolveNode, ShadeNode, SumNode, compile_sample_list, \
     data_texture, pot_rows
 from .preview_inputs import IndirectFramebufferData, PreviewLight, ShadingBlock, ShadowCasters, \
     shader_digest
@@ -46,10 +46,22 @@ from .refinement import LEVELS, RefinementLevel, build_levels
 
 # Lights edited recently keep their own radiance texture; beyond this many
 # the least recently edited one is folded into the cache's base.
-MAX_ACTIVE_LIGHTS = 4
-# Taking a light out of the base subtracts its contribution; after this
-# many subtractions the base is rebuilt so float32 rounding cannot pile up.
-MAX_SUBTRACTIONS = 16
+MAX_ACTIVE_LIGHTS = MAX_SUM_SOURCES - 1  # the base and these sum in one pass
+# The light cache's drift bound.  Taking a light out of the base subtracts
+# its contribution, and float32 keeps the rounding error of everything the
+# base ever held: a 1e6 light subtracted leaves ~1e6 ulps' residue over dim
+# lights.  Each level tracks a per-texel bound on that error (`LevelCache`)
+# and rebuilds its base when the bound could exceed DRIFT_RELATIVE of the
+# texel's value plus DRIFT_ABSOLUTE of the base's brightest texel: about 12
+# and 16 bits - below what a display's 8 bits show at any exposure that does
+# not clip the brightest texel.
+DRIFT_RELATIVE = 2.0 ** -12
+DRIFT_ABSOLUTE = 2.0 ** -16
+# One float32 ulp relative to the value: the rounding error of one add.
+FLOAT32_ULP = float(np.finfo(np.float32).eps)
+# Between subtractions the bound only grows by an ulp per add; it is checked
+# at every subtraction and after this many adds.
+DRIFT_CHECK_ADDS = 256
 
 
 def _in_context(method):
@@ -111,19 +123,50 @@ class LevelCache:
     light being edited has its own texture.  Editing a light that is in the
     base moves it out (its old contribution is subtracted, blending in
     reverse) and from then on re-shades that light alone; the level's image
-    is base + the edited lights, summed then resolved."""
+    is base + the edited lights, summed then resolved.
+
+    Subtraction is where float32 bites: the base keeps the rounding error of
+    every light it held, so a bright light taken out leaves a residue that
+    can swamp dim ones.  ``drift`` is a per-texel bound on the base's error
+    against the exact sum of its members' float32 shading: a rebuild of n
+    lights starts it at (n + 1) ulps of ``|base|`` (n adds, each rounding to
+    within an ulp of a partial sum no larger than the total when
+    contributions are non-negative), and every add or subtraction adds one
+    ulp of the result.  After a subtraction the cache checks the bound
+    against ``DRIFT_RELATIVE * |base| + DRIFT_ABSOLUTE * max |base|`` and
+    rebuilds the base when it could be exceeded - the paper's cache (5.3)
+    with its precision made explicit."""
 
     def __init__(self, ctx: Any, texels: int):
         self.ctx = ctx
+        self.texels = texels
         self.size = (RADIANCE_WIDTH, pot_rows(texels, RADIANCE_WIDTH))
         self.base, self.base_fbo = self._target()
+        self.drift, self.drift_fbo = self._target()
         self.total, self.total_fbo = self._target()
         self.base_members: dict[str, str] = {}
         self.base_states: dict[str, PreviewLight] = {}
         self.material_hashes: dict[int, str] = {}
         self.active: OrderedDict[str, _ActiveLight] = OrderedDict()
-        self.subtractions = 0
+        self.subtractions = 0  # since the last rebuild
+        self.adds_unchecked = 0
+        self.rebuilds = 0
+        self.drift_checks = 0
         self.initialized = False
+
+    def _read(self, texture: Any) -> np.ndarray:
+        rgba = np.frombuffer(texture.read(), np.float32).reshape(-1, 4)
+        return rgba[:self.texels, :3]
+
+    def drift_state(self) -> tuple[float, float]:
+        """(the largest tracked bound minus its relative allowance, the
+        absolute allowance) over the base's texels: the base is within its
+        bound while the first is at most the second.  Reads both textures
+        back, so it runs only when the bound may have moved."""
+        magnitude = np.abs(self._read(self.base))
+        excess = self._read(self.drift) - DRIFT_RELATIVE * magnitude
+        peak = float(magnitude.max()) if magnitude.size else 0.0
+        return (float(excess.max()) if excess.size else 0.0), DRIFT_ABSOLUTE * peak
 
     def _target(self) -> tuple[Any, Any]:
         tex = self.ctx.texture(self.size, 4, dtype="f4")
@@ -145,7 +188,8 @@ class LevelCache:
     def release(self) -> None:
         for path in list(self.active):
             self.drop_active(path)
-        for obj in (self.base_fbo, self.base, self.total_fbo, self.total):
+        for obj in (self.base_fbo, self.base, self.drift_fbo, self.drift, self.total_fbo,
+                    self.total):
             obj.release()
 
 
@@ -489,6 +533,19 @@ class PreviewGraph:
         finally:
             fresh.cache.release()
 
+    @_in_context
+    def light_cache_drift(self, name: str) -> dict:
+        """Level ``name``'s light cache against its drift bound: the rebuilds
+        and checks so far, and (read back now) the largest tracked error
+        bound in excess of ``DRIFT_RELATIVE * |base|`` next to the allowance
+        ``DRIFT_ABSOLUTE * max |base|`` - within bound while
+        ``excess <= allowed``."""
+        cache = self.levels[name].cache
+        excess, allowed = cache.drift_state() if cache.initialized else (0.0, 0.0)
+        return {"rebuilds": cache.rebuilds, "checks": cache.drift_checks,
+                "subtractions_since_rebuild": cache.subtractions, "excess": excess,
+                "allowed": allowed, "relative": DRIFT_RELATIVE, "absolute": DRIFT_ABSOLUTE}
+
     # ------------------------------------------------------- light cache
     def _refresh(self, name: str, lv: _Level) -> None:
         cache = lv.cache
@@ -500,13 +557,16 @@ class PreviewGraph:
             for i in dirty:
                 self._reshade_block(name, lv, i)
                 cache.material_hashes[i] = hashes[i]
+            subtractions = cache.subtractions
             self._refresh_lights(name, lv)
-            if cache.subtractions > MAX_SUBTRACTIONS:
-                self._rebuild_base(name, lv, hashes)
-        cache.total_fbo.clear(0.0, 0.0, 0.0, 0.0)
-        self.sum_node.run(cache.base, cache.total_fbo)
-        for entry in cache.active.values():
-            self.sum_node.run(entry.texture, cache.total_fbo)
+            if cache.subtractions > subtractions or cache.adds_unchecked >= DRIFT_CHECK_ADDS:
+                cache.drift_checks += 1
+                cache.adds_unchecked = 0
+                excess, allowed = cache.drift_state()
+                if excess > allowed:
+                    self._rebuild_base(name, lv, hashes)
+        self.sum_node.run_total([cache.base] + [e.texture for e in cache.active.values()],
+                                cache.total_fbo)
 
     def _rebuild_base(self, name: str, lv: _Level, hashes: dict[int, str]) -> None:
         cache = lv.cache
@@ -520,7 +580,17 @@ class PreviewGraph:
         for light in cache.base_states.values():
             self._shade_light(name, lv, light, cache.base_fbo)
         cache.material_hashes = dict(hashes)
+        cache.drift_fbo.clear(0.0, 0.0, 0.0, 0.0)
+        self._track_drift(cache, len(cache.base_states) + 1)
         cache.subtractions = 0
+        cache.adds_unchecked = 0
+        cache.rebuilds += 1
+
+    def _track_drift(self, cache: LevelCache, ulps: float,
+                     viewport: tuple[int, int, int, int] | None = None) -> None:
+        """The base's error bound grows by ``ulps`` ulps of its value."""
+        self.sum_node.run(cache.base, cache.drift_fbo, scale=ulps * FLOAT32_ULP,
+                          absolute=True, viewport=viewport)
 
     def _refresh_lights(self, name: str, lv: _Level) -> None:
         cache = lv.cache
@@ -531,6 +601,7 @@ class PreviewGraph:
             # Out of the base: subtract what it added there.
             self._shade_light(name, lv, cache.base_states.pop(path), cache.base_fbo,
                               subtract=True)
+            self._track_drift(cache, 1)
             del cache.base_members[path]
             cache.subtractions += 1
             if light is not None:
@@ -551,6 +622,8 @@ class PreviewGraph:
         while len(cache.active) > MAX_ACTIVE_LIGHTS:
             path, entry = next(iter(cache.active.items()))
             self.sum_node.run(entry.texture, cache.base_fbo)
+            self._track_drift(cache, 1)
+            cache.adds_unchecked += 1
             cache.base_members[path] = entry.hash
             cache.base_states[path] = entry.light
             cache.drop_active(path)
@@ -567,6 +640,9 @@ class PreviewGraph:
         self._shade_ambient(name, lv, i, cache.base_fbo)
         for light in cache.base_states.values():
             self._shade_block_light(name, lv, i, light, cache.base_fbo)
+        # These rows are rebuilt: their bound starts again.
+        cache.drift_fbo.clear(0.0, 0.0, 0.0, 0.0, viewport=rect)
+        self._track_drift(cache, len(cache.base_states) + 1, viewport=rect)
         for entry in cache.active.values():
             entry.fbo.clear(0.0, 0.0, 0.0, 0.0, viewport=rect)
             self._shade_block_light(name, lv, i, entry.light, entry.fbo)
@@ -577,7 +653,8 @@ class PreviewGraph:
         if block.ambient is None or count == 0:
             return
         self._node(block.ambient).run(self.channels[i], sample_list, row0, count, target,
-                                      params=block.parameters)
+                                      params=block.parameters,
+                                      uniform_key=("ambient", block.parameter_hash()))
         self.reshaded.append((name, block.material, "ambient"))
         self.samples_shaded += count
 
@@ -593,11 +670,15 @@ class PreviewGraph:
         row0, count, sample_list = lv.rows[i]
         if shader is None or count == 0:
             return
+        # The light's and the material's content hashes name every uniform
+        # value the pass sets: lowered once per pair, not per pass.
         if block.is_background:
-            kwargs = {"params": light.background_bindings}
+            kwargs = {"params": light.background_bindings,
+                      "uniform_key": (light.content_hash, "background")}
         else:
             kwargs = {"params": block.parameters, "light_bindings": light.bindings,
-                      "light_link": light.link, "light_index": light.index}
+                      "light_link": light.link, "light_index": light.index,
+                      "uniform_key": (light.content_hash, block.parameter_hash())}
         self._node(shader).run(self.channels[i], sample_list, row0, count, target,
                                subtract=subtract, shadow=self._shadow_for(name, light, i),
                                **kwargs)
