@@ -19,7 +19,7 @@ from __future__ import annotations
 import re
 import time
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any, Hashable, Mapping
 
 import numpy as np
 
@@ -30,6 +30,8 @@ __all__ = ["ChannelTextures", "CompiledShader", "GlslCompileError", "GpuEvaluato
            "MAX_TEXTURE_WIDTH"]
 
 MAX_TEXTURE_WIDTH = 4096
+# Lowered uniform sets kept (a session's lights x materials, with room to spare).
+UNIFORM_MEMO_SIZE = 4096
 
 
 class GlslCompileError(RuntimeError):
@@ -106,6 +108,17 @@ def _uniform_value(name: str, t, value: Any) -> Any:
     return float(flat[0]) if t.width == 1 else flat
 
 
+def _link_key(light_link: np.ndarray | None, uniform_key: Hashable | None) -> Hashable | None:
+    """What names a light-link table's content: the table itself when small
+    (lights linked alike share it), else the caller's key (None: unknown)."""
+    if light_link is None:
+        return "unlinked"
+    table = np.asarray(light_link, bool)
+    if table.size <= 65536:
+        return table.tobytes()
+    return None if uniform_key is None else ("link", uniform_key)
+
+
 class GpuEvaluator:
     """Compiles and runs dynamic shaders on one moderngl context.
 
@@ -126,6 +139,11 @@ class GpuEvaluator:
         self.max_width = int(max_width)
         self._targets: dict[tuple[int, int], tuple[Any, Any]] = {}
         self._link_textures: dict[tuple[int, int], Any] = {}
+        # What each link texture holds, by the key its writer gave.
+        self._link_contents: dict[tuple[int, int], Hashable] = {}
+        # Uniform values by (shader, key of its inputs): a light's state is
+        # lowered to uniforms once, not on every pass that draws it.
+        self._uniform_memo: dict[tuple[int, Hashable], tuple[CompiledShader, list]] = {}
         self.last_timings: dict[str, float] = {}
         self.next_texture_unit = 0
 
@@ -225,17 +243,21 @@ class GpuEvaluator:
         return ChannelTextures(count, width, height, textures["f4"], textures["u4"],
                                time.perf_counter() - start)
 
-    def _light_link_texture(self, link: np.ndarray) -> tuple[Any, int]:
+    def _light_link_texture(self, link: np.ndarray,
+                            content_key: Hashable | None = None) -> tuple[Any, int]:
         link = np.asarray(link).reshape(-1).astype(bool)
         width, height = _grid(max(1, link.size), self.max_width)
-        data = np.zeros(width * height, np.uint8)
-        data[:link.size] = link
         key = (width, height)
         tex = self._link_textures.get(key)
         if tex is None:
             tex = self._link_textures[key] = self.ctx.texture((width, height), 1, dtype="u1")
             tex.filter = (self._moderngl.NEAREST, self._moderngl.NEAREST)
+        elif content_key is not None and self._link_contents.get(key) == content_key:
+            return tex, width
+        data = np.zeros(width * height, np.uint8)
+        data[:link.size] = link
         tex.write(data.tobytes())
+        self._link_contents[key] = content_key
         return tex, width
 
     def _target(self, width: int, height: int) -> tuple[Any, Any]:
@@ -302,14 +324,15 @@ class GpuEvaluator:
              light_bindings: Mapping[str, Any] | None = None,
              light_link: np.ndarray | None = None,
              resources: Mapping[str, np.ndarray] | None = None, *,
-             light_index: int = 0) -> list[Any]:
+             light_index: int = 0, uniform_key: Hashable | None = None) -> list[Any]:
         """Set ``compiled``'s uniforms and bind its textures for a draw over
         ``channels`` (see `shade`); the caller draws into its own target.
         Returns the temporary textures to release after the draw;
-        ``next_texture_unit`` is the first unit left free."""
+        ``next_texture_unit`` is the first unit left free.  ``uniform_key``,
+        when given, names the values of ``params``, ``light_bindings`` and
+        ``light_link`` (e.g. their content hashes): the uniforms they lower
+        to are then computed once per key and shader, and reused."""
         shader, program = compiled.shader, compiled.program
-        params = params or {}
-        light_bindings = light_bindings or {}
 
         def set_uniform(name: str, value: Any) -> None:
             if name in program:  # the GLSL compiler drops unused uniforms
@@ -318,19 +341,21 @@ class GpuEvaluator:
         set_uniform("u_count", int(channels.count))
         set_uniform("u_width", int(channels.width))
         set_uniform("u_light_index", int(light_index))
-        bound = {"surface": {}, "light": {}}
-        for role, table, values in (("surface", shader.uniforms, params),
-                                    ("light", shader.light_uniforms, light_bindings)):
-            for pname, spec in table.items():
-                value = values.get(pname, spec.default)
-                bound[role][pname] = value
-                self._set(program, spec.glsl_name, spec.type, value)
-        # Uniform sub-expressions, computed on the host as the interpreter would.
-        memos: dict[str, dict] = {"surface": {}, "light": {}}
-        for fold in shader.folded:
-            if fold.glsl_name in program:
-                value = evaluate_folded(fold.expr, bound[fold.role], memos[fold.role])
-                self._set(program, fold.glsl_name, fold.type, value)
+        memo = None if uniform_key is None else (id(compiled), uniform_key)
+        # The entry holds the shader itself, so its id is not reused while kept.
+        held = self._uniform_memo.get(memo) if memo is not None else None
+        writes = held[1] if held is not None and held[0] is compiled else None
+        if writes is None:
+            writes = self._uniform_writes(compiled, params or {}, light_bindings or {})
+            if memo is not None:
+                if len(self._uniform_memo) >= UNIFORM_MEMO_SIZE:
+                    self._uniform_memo.clear()
+                self._uniform_memo[memo] = (compiled, writes)
+        for name, raw, value in writes:
+            if raw:
+                program[name].write(value)
+            else:
+                program[name].value = value
         extra: list[Any] = []
         unit = 0
         for sname, spec in shader.samplers.items():
@@ -338,7 +363,8 @@ class GpuEvaluator:
                 # Absent links: every prim is lit (a one-texel table keeps the
                 # usampler complete).
                 tex, link_width = self._light_link_texture(
-                    np.zeros(1, bool) if light_link is None else light_link)
+                    np.zeros(1, bool) if light_link is None else light_link,
+                    _link_key(light_link, uniform_key))
                 set_uniform("u_use_light_link", light_link is not None)
                 set_uniform("u_light_link_width", link_width)
             else:
@@ -350,6 +376,40 @@ class GpuEvaluator:
             unit += 1
         self.next_texture_unit = unit
         return extra
+
+    @staticmethod
+    def _uniform_writes(compiled: CompiledShader, params: Mapping[str, Any],
+                        light_bindings: Mapping[str, Any]) -> list[tuple[str, bool, Any]]:
+        """(uniform, written as raw bytes, value) for every surface and light
+        parameter and every uniform sub-expression the program uses."""
+        shader, program = compiled.shader, compiled.program
+        writes: list[tuple[str, bool, Any]] = []
+
+        def add(name: str, t, value: Any) -> None:
+            if name not in program:  # the GLSL compiler drops unused uniforms
+                return
+            value = _uniform_value(name, t, value)
+            if t.width == 16:
+                writes.append((name, True, np.asarray(value, np.float32).tobytes()))
+            elif isinstance(value, np.ndarray):
+                writes.append((name, False, tuple(float(v) for v in value)))
+            else:
+                writes.append((name, False, value))
+
+        bound: dict[str, dict] = {"surface": {}, "light": {}}
+        for role, table, values in (("surface", shader.uniforms, params),
+                                    ("light", shader.light_uniforms, light_bindings)):
+            for pname, spec in table.items():
+                value = values.get(pname, spec.default)
+                bound[role][pname] = value
+                add(spec.glsl_name, spec.type, value)
+        # Uniform sub-expressions, computed on the host as the interpreter would.
+        memos: dict[str, dict] = {"surface": {}, "light": {}}
+        for fold in shader.folded:
+            if fold.glsl_name in program:
+                add(fold.glsl_name, fold.type,
+                    evaluate_folded(fold.expr, bound[fold.role], memos[fold.role]))
+        return writes
 
     @staticmethod
     def _set(program: Any, name: str, t, value: Any) -> None:
