@@ -15,7 +15,9 @@ final-frame render), ``demo`` (build the embedded demo shot, render it, bake
 it and run a scripted preview session), ``specialize`` (split the materials,
 write the dynamic GLSL), ``bake`` (the deep and indirect framebuffers and the
 bake layer beside the stage), ``preview`` (the GPU preview of a bake, with
-edits), ``plugin-path`` (where the Plug registration lives).
+edits), ``view`` (the light editor), ``compare`` (fidelity metrics of an image
+against a reference), ``bench`` (speed against accuracy over a grid of
+settings), ``plugin-path`` (where the Plug registration lives).
 """
 from __future__ import annotations
 
@@ -85,6 +87,14 @@ def _positive_float(text: str) -> float:
     if not value > 0 or value == float("inf"):
         raise argparse.ArgumentTypeError(f"expected a positive number, not {text!r}")
     return value
+
+
+def _int_list(text: str) -> list[int]:
+    return [_positive_int(v) for v in text.split(",")]
+
+
+def _float_list(text: str) -> list[float]:
+    return [_positive_float(v) for v in text.split(",")]
 
 
 def _add_render_options(p: argparse.ArgumentParser, default_samples: int) -> None:
@@ -214,6 +224,40 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--samples", type=_positive_int, default=2, metavar="S",
                       help="S x S samples per pixel of the bake (default 2)")
     view.add_argument("--json", action="store_true", help="print one JSON object on exit")
+
+    compare = sub.add_parser("compare", help="fidelity metrics of an image against a reference "
+                                             "image (both EXR), and a heat map")
+    compare.add_argument("image", help="the EXR under test (e.g. a preview)")
+    compare.add_argument("reference", help="the reference EXR (e.g. lightspeed render's)")
+    compare.add_argument("--heatmap", metavar="FILE.png",
+                         help="write a heat map of the per-pixel error")
+    compare.add_argument("--json", action="store_true", help="print one JSON object")
+
+    bench = sub.add_parser("bench", help="speed against accuracy: bake time, edit latency and "
+                                         "error against the reference over a grid of settings")
+    bench.add_argument("stage", nargs="?", help="USD stage (default: build the demo shot "
+                                                "into --out)")
+    bench.add_argument("--out", default="lightspeed-bench",
+                       help="directory for the demo shot, the bakes and the reference renders "
+                            "(default ./lightspeed-bench)")
+    bench.add_argument("--res", type=_resolution, metavar="WxH",
+                       help="resolution (default: the stage's render settings; the demo "
+                            "shot at 320x180)")
+    bench.add_argument("--samples", type=_int_list, default=None, metavar="S[,S...]",
+                       help="visibility samples per pixel side to try (default 2,4)")
+    bench.add_argument("--shading-rate", type=_float_list, default=None, metavar="R[,R...]",
+                       help="shading rates to try (default 1,2)")
+    bench.add_argument("--shadow-map", type=_int_list, default=None, metavar="N[,N...]",
+                       help="cube-face shadow map sizes to try (default 256,1024)")
+    bench.add_argument("--edits", type=_positive_int, default=5,
+                       help="one-light edits timed per setting (default 5)")
+    bench.add_argument("--light", help="the light whose intensity is edited (default: the "
+                                       "stage's first light)")
+    bench.add_argument("--lights", type=_positive_int, default=16,
+                       help="lights in the edit-cost-with-N-lights ratio (default 16)")
+    bench.add_argument("--plot", metavar="FILE.png",
+                       help="write a plot of error against time, the Pareto front marked")
+    bench.add_argument("--json", action="store_true", help="print one JSON object")
 
     path = sub.add_parser("plugin-path", help="print the directory to add to PXR_PLUGINPATH_NAME")
     path.add_argument("--json", action="store_true")
@@ -520,9 +564,22 @@ def cmd_view(args, diagnostics: Diagnostics, progress: Progress) -> dict:
     return {"exit_code": code}
 
 
+def cmd_compare(args, diagnostics: Diagnostics, progress: Progress) -> dict:
+    from lightspeed.image_metrics import cmd_compare as run_compare
+
+    return run_compare(args, diagnostics, progress)
+
+
+def cmd_bench(args, diagnostics: Diagnostics, progress: Progress) -> dict:
+    from lightspeed.speed_accuracy_bench import cmd_bench as run_bench
+
+    return run_bench(args, diagnostics, progress)
+
+
 COMMANDS = {"info": cmd_info, "render": cmd_render, "demo": cmd_demo,
             "specialize": cmd_specialize, "bake": cmd_bake, "preview": cmd_preview,
-            "view": cmd_view, "plugin-path": cmd_plugin_path}
+            "view": cmd_view, "compare": cmd_compare, "bench": cmd_bench,
+            "plugin-path": cmd_plugin_path}
 
 
 if __name__ == "__main__":  # pragma: no cover
