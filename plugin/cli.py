@@ -255,6 +255,9 @@ def build_parser() -> argparse.ArgumentParser:
                                        "stage's first light)")
     bench.add_argument("--lights", type=_positive_int, default=16,
                        help="lights in the edit-cost-with-N-lights ratio (default 16)")
+    bench.add_argument("--drift-edits", type=_positive_int, default=2000, metavar="N",
+                       help="random edits, intensities 1e-6..1e6, in the light cache's drift "
+                            "measurement (default 2000)")
     bench.add_argument("--plot", metavar="FILE.png",
                        help="write a plot of error against time, the Pareto front marked")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
