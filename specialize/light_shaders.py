@@ -31,7 +31,20 @@ Edge choices the schema leaves open, made here: ``treatAsPoint`` keeps the
 sphere's power (radiant intensity ``Le pi r^2``) at a point; ``treatAsLine``
 keeps the cylinder's (``Le 2 r`` per unit length, times the sine to the axis);
 a distant light of angle 0 delivers irradiance ``Le`` along its axis; a point
-inside a sphere light receives nothing from it.
+inside a sphere light receives nothing from it.  A light of zero size is the
+limit of shrinking it: without ``normalize`` it emits nothing; with it the
+power is held, so a sphere becomes an isotropic point of intensity ``Le/4``
+(power ``pi Le``), a rect or disk a Lambertian point (``Le cos``), a tube a
+line of ``Le sin / pi`` per unit length - the division by the area is done
+in closed form, never as 0/0.  Likewise a normalized distant light keeps
+delivering ``Le`` as its angle vanishes.  A cone of softness 0 (or of angle
+0) cuts hard and keeps angles at or below the cutoff, as the schema says, so
+a cone of 0 still passes the light on its axis.
+
+Inputs that are NaN or Inf (or overflow float32, or whose ``intensity``
+times ``2^exposure`` does) and transforms that are not finite or not
+invertible raise `InputError` naming the attribute, whether they were
+authored or set live.
 """
 from __future__ import annotations
 
@@ -43,7 +56,7 @@ from typing import Any
 import numpy as np
 
 from . import ir
-from .diagnostics import Diagnostics
+from .diagnostics import Diagnostics, InputError
 from .ir import BOOL, COLOR, FLOAT, MATRIX, STRING, Expr
 from .ir_builder import (ProgramBuilder, call, color, dot, mix, normalize, saturate, select,
                          smoothstep, sqrt, vector, vmax, vmin)
@@ -124,9 +137,10 @@ def lower_light(light: Any, samples: int = 4, diagnostics: Diagnostics | None = 
     bindings = {}
     for name, (t, default) in declared.items():
         bindings[uniform_name(name)] = _binding_value(light.params.get(name, default), t)
+    _refuse_non_finite(light, declared, bindings)
     matrix = np.asarray(light.transform, dtype=np.float64).reshape(4, 4)
     bindings["light_to_world"] = matrix.reshape(16).astype(np.float32)
-    bindings["world_to_light"] = np.linalg.inv(matrix).reshape(16).astype(np.float32)
+    bindings["world_to_light"] = _inverse_transform(light, matrix).reshape(16).astype(np.float32)
 
     point_like = ((light.type == "sphere" and bool(light.params.get("treatAsPoint", False)))
                   or (light.type == "cylinder" and bool(light.params.get("treatAsLine", False))))
@@ -153,10 +167,48 @@ def lower_light(light: Any, samples: int = 4, diagnostics: Diagnostics | None = 
         bframe = _LightFrame(bg.param("light_to_world", MATRIX, bindings["light_to_world"]),
                              bg.param("world_to_light", MATRIX, bindings["world_to_light"]))
         direction = _to_dome(bframe.to_local_dir(bg.global_("I")), light.dome_pole_axis)
-        radiance = _emitted_radiance(bparams, None) * _dome_texture(bparams, direction)
+        radiance = _emitted_radiance(bparams) * _dome_texture(bparams, direction)
         bg.output("Cl", radiance)
         background = bg.build()
     return LightProgram(light.path, light.type, program, bindings, count, background, matrix)
+
+
+def _refuse_non_finite(light: Any, declared: dict, bindings: dict[str, Any]) -> None:
+    """NaN or Inf in a light input - authored, set live, or a finite value
+    past float32's range - never reaches the shaders: raise `InputError`
+    naming the attribute.  So does a finite intensity and exposure whose
+    radiance overflows float32."""
+    def where(name: str) -> str:
+        return light.param_paths.get(name, f"{light.path}.inputs:{name}")
+
+    for name, (t, _) in declared.items():
+        if t.kind in ("string", "bool", "int"):
+            continue
+        if not np.isfinite(np.asarray(bindings[uniform_name(name)], np.float32)).all():
+            raise InputError(f"{name} {light.params.get(name)!r} is not a finite float32 value",
+                             where=where(name))
+    with np.errstate(over="ignore"):
+        peak = (np.float32(bindings["intensity"]) * np.exp2(np.float32(bindings["exposure"]))
+                * np.float32(max(1.0, *np.abs(bindings["color"]))))
+    if not np.isfinite(peak):
+        raise InputError(f"intensity {bindings['intensity']:g} times 2^exposure "
+                         f"(exposure {bindings['exposure']:g}) overflows float32",
+                         where=where("exposure"))
+
+
+def _inverse_transform(light: Any, matrix: np.ndarray) -> np.ndarray:
+    """world-to-light, refusing a transform that is not finite or not
+    invertible (a light scaled to nothing has no frame to emit in)."""
+    where = f"{light.path}.xformOpOrder"
+    if not np.isfinite(matrix).all() or not np.isfinite(matrix.astype(np.float32)).all():
+        raise InputError("light-to-world transform is not finite", where=where)
+    try:
+        inverse = np.linalg.inv(matrix)
+    except np.linalg.LinAlgError:
+        inverse = None
+    if inverse is None or not np.isfinite(inverse.astype(np.float32)).all():
+        raise InputError("light-to-world transform is singular (a scale of 0?)", where=where)
+    return inverse
 
 
 def _binding_value(value: Any, t: ir.IRType) -> Any:
@@ -201,13 +253,19 @@ class _LightFrame:
 # Shared pieces
 # --------------------------------------------------------------------------
 
-def _emitted_radiance(p: dict[str, Expr], size_factor: Expr | None) -> Expr:
-    """Le before shaping: intensity 2^exposure color [blackbody] [/ size]."""
+def _emitted_radiance(p: dict[str, Expr]) -> Expr:
+    """Le before shaping and ``normalize``: intensity 2^exposure color [blackbody]."""
     le = p["color"] * (p["intensity"] * call("exp2", p["exposure"]))
-    le = select(p["enableColorTemperature"], le * call("blackbody", p["colorTemperature"]), le)
-    if size_factor is not None:
-        le = select(p["normalize"], le / vmax(size_factor, TINY), le)
-    return le
+    return select(p["enableColorTemperature"], le * call("blackbody", p["colorTemperature"]), le)
+
+
+def _sized(p: dict[str, Expr], geometric: Expr, per_size: Expr) -> Expr:
+    """The factor that turns Le into a sample's contribution: ``geometric``
+    as it is, or with ``normalize`` on ``per_size`` - the same factor divided
+    by the light's size (area, or the distant light's size factor) with the
+    size cancelled in closed form, so a light of vanishing size keeps its
+    power instead of dividing 0 by 0."""
+    return select(p["normalize"], per_size, geometric)
 
 
 def _shaping(p: dict[str, Expr], frame: _LightFrame, emission: Expr) -> Expr:
@@ -218,7 +276,11 @@ def _shaping(p: dict[str, Expr], frame: _LightFrame, emission: Expr) -> Expr:
     theta = call("acos", cos_off)
     cutoff = call("radians", p["shaping:cone:angle"])
     start = cutoff * (1.0 - saturate(p["shaping:cone:softness"]))
-    cone = 1.0 - smoothstep(start, cutoff, theta)
+    # Softness 0 (or a cone of 0): the schema's hard cut keeps angles at or
+    # below the cutoff, so a cone of 0 still passes its axis; smoothstep's
+    # equal edges (undefined in GLSL) are never asked.
+    hard = select(theta > cutoff, 1.0, 0.0)
+    cone = 1.0 - select(start < cutoff, smoothstep(start, cutoff, theta), hard)
     ies = call("ies", p["shaping:ies:file"], frame.to_local_dir(emission),
                p["shaping:ies:angleScale"], p["shaping:ies:normalize"])
     return factor * (cone * ies)
@@ -272,20 +334,24 @@ def _finish(b: ProgramBuilder, p: dict[str, Expr], light_dir: Expr, cl: Expr,
     b.output("light_specular", p["specular"])
 
 
-def _area_contribution(b, p, frame, light, sample_point, light_normal, area, inverse_pdf=None):
+def _area_contribution(b, p, frame, light, sample_point, light_normal, inverse_pdf,
+                       inverse_pdf_per_area=1.0):
     """Contribution of an area sample at ``sample_point`` with emitting
-    normal ``light_normal``: Le cos_l / (pdf_area d^2 K); uniform sampling
-    (the default) has 1 / pdf_area = A."""
-    inverse_pdf = area if inverse_pdf is None else inverse_pdf
+    normal ``light_normal``: Le cos_l / (pdf_area d^2 K), and with
+    ``normalize`` the same over the area A, written with
+    ``inverse_pdf_per_area`` = 1 / (pdf_area A) so that A never divides;
+    uniform sampling (the default) has 1 / pdf_area = A and the ratio 1."""
     to_light = b.var("to_light", sample_point - b.global_("P"))
     dist2 = vmax(dot(to_light.ref(), to_light.ref()), TINY)
     light_dir = b.var("Ldir", to_light.ref() / sqrt(dist2))
     cos_l = dot(light_normal, -light_dir.ref())
-    le = _emitted_radiance(p, area)
+    le = _emitted_radiance(p)
     if light.has_shaping:
         le = le * _shaping(p, frame, -light_dir.ref())
     count = call("to_float", b.global_("light_sample_count"))
-    cl = select(cos_l > 0.0, le * (cos_l * inverse_pdf / (dist2 * count)), color(0.0))
+    falloff = cos_l / (dist2 * count)
+    cl = select(cos_l > 0.0, le * (falloff * _sized(p, inverse_pdf, inverse_pdf_per_area)),
+                color(0.0))
     return light_dir.ref(), cl
 
 
@@ -297,33 +363,38 @@ def _sphere(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool) -
     center = b.var("center", frame.point(0.0, 0.0, 0.0))
     scale = call("pow", frame.scale(0) * frame.scale(1) * frame.scale(2), 1.0 / 3.0)
     radius = b.var("radius", p["radius"] * scale)
-    area = 4.0 * math.pi * radius.ref() * radius.ref()
     to_center = b.var("to_center", center.ref() - b.global_("P"))
     dist2 = b.var("dist2", vmax(dot(to_center.ref(), to_center.ref()), TINY))
     count = call("to_float", b.global_("light_sample_count"))
     if point_like:
         light_dir = normalize(to_center.ref())
-        le = _emitted_radiance(p, area)
+        le = _emitted_radiance(p)
         if light.has_shaping:
             le = le * _shaping(p, frame, -light_dir)
-        # Radiant intensity of the sphere (Le pi r^2) emitted from its centre.
-        cl = le * (math.pi * radius.ref() * radius.ref() / (dist2.ref() * count))
+        # Radiant intensity of the sphere (Le pi r^2) emitted from its centre;
+        # normalized, over the area 4 pi r^2: Le / 4 at any radius.
+        intensity = _sized(p, math.pi * radius.ref() * radius.ref(), 0.25)
+        cl = le * (intensity / (dist2.ref() * count))
         _finish(b, p, light_dir, cl, center.ref())
         return
     dist = sqrt(dist2.ref())
-    sin2 = vmin(radius.ref() * radius.ref() / dist2.ref(), 1.0)
-    omc = b.var("one_minus_cos", sin2 / (1.0 + sqrt(1.0 - sin2)))
+    sin2 = b.var("sin2", vmin(radius.ref() * radius.ref() / dist2.ref(), 1.0))
+    cos_max = b.var("cos_max", sqrt(1.0 - sin2.ref()))
+    omc = b.var("one_minus_cos", sin2.ref() / (1.0 + cos_max.ref()))
     w = to_center.ref() / dist
     direction = b.var("direction", _cone_direction(w, omc.ref(), _sample(b)))
     # Where the sampled ray meets the sphere: the shadow target.
     along = dot(direction.ref(), to_center.ref())
     disc = vmax(radius.ref() * radius.ref() - (dist2.ref() - along * along), 0.0)
     hit = b.global_("P") + direction.ref() * (along - sqrt(disc))
-    le = _emitted_radiance(p, area)
+    le = _emitted_radiance(p)
     if light.has_shaping:
         le = le * _shaping(p, frame, -direction.ref())
     outside = dist2.ref() > radius.ref() * radius.ref()
-    cl = select(outside, le * (TWO_PI * omc.ref() / count), color(0.0))
+    # The solid angle 2 pi (1 - cos_max) and, normalized, the same over
+    # 4 pi r^2 with r^2 cancelled: 1 / (2 d^2 (1 + cos_max)), finite as r -> 0.
+    solid_angle = _sized(p, TWO_PI * omc.ref(), 0.5 / (dist2.ref() * (1.0 + cos_max.ref())))
+    cl = select(outside, le * (solid_angle / count), color(0.0))
     _finish(b, p, direction.ref(), cl, hit)
 
 
@@ -370,29 +441,36 @@ def _equiangular_along_axis(b: ProgramBuilder, frame: _LightFrame, length, radiu
     it subtends from P (Kulla and Fajardo's equiangular sampling), and its
     density per unit length.  Points next to a long tube see most of their
     light from the nearest stretch; uniform sampling along the length leaves
-    that to chance and speckles."""
+    that to chance and speckles.  Also returns ``1 / (density length)``, the
+    factor a normalized tube needs, computed without dividing by the length.
+
+    The span is ``atan2(L h, h^2 + x0^2 - L^2/4)`` (the difference of the
+    two end angles in one step): their difference cancels catastrophically
+    for a short tube seen from afar."""
     local = call("transform_point", frame.to_local, b.global_("P"))
     x0 = local[0]
     h = b.var("axis_distance", vmax(sqrt(local[1] * local[1] + local[2] * local[2]), radius))
     start = call("atan2", -0.5 * length - x0, h.ref())
-    end = call("atan2", 0.5 * length - x0, h.ref())
-    span = end - start
-    along = x0 + h.ref() * call("tan", start + span * u0)
+    span = b.var("span", call("atan2", length * h.ref(),
+                              h.ref() * h.ref() + (x0 - 0.5 * length) * (x0 + 0.5 * length)))
+    along = x0 + h.ref() * call("tan", start + span.ref() * u0)
     offset = along - x0
-    density = h.ref() / (vmax(span, 1e-12) * (h.ref() * h.ref() + offset * offset))
+    spread = span.ref() * (h.ref() * h.ref() + offset * offset)
+    density = h.ref() / vmax(spread, 1e-12)
     # A vanishing length: uniform is exact and the angle span degenerates.
-    use_uniform = span < 1e-9
+    use_uniform = span.ref() < 1e-9
     return (b.var("along", select(use_uniform, (u0 - 0.5) * length, along)),
-            b.var("along_density", select(use_uniform, 1.0 / vmax(length, TINY), density)))
+            b.var("along_density", select(use_uniform, 1.0 / vmax(length, TINY), density)),
+            b.var("per_length", select(use_uniform, 1.0,
+                                       spread / vmax(h.ref() * length, TINY))))
 
 
 def _cylinder(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool) -> None:
     u = b.var("u", _sample(b))
     length, radius = p["length"], p["radius"]
-    along, density = _equiangular_along_axis(b, frame, length, radius, u[0])
+    along, density, per_length = _equiangular_along_axis(b, frame, length, radius, u[0])
     sx, sy, sz = frame.scale(0), frame.scale(1), frame.scale(2)
     area_scale = sx * sqrt(sy * sz)
-    area = TWO_PI * radius * length * area_scale
     count = call("to_float", b.global_("light_sample_count"))
     if point_like:
         # A line light: each length element radiates Le * 2r * sin(angle to axis).
@@ -402,11 +480,13 @@ def _cylinder(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool)
         light_dir = b.var("Ldir", to_light.ref() / sqrt(dist2))
         axis = normalize(frame.direction(1.0, 0.0, 0.0))
         sin_axis = call("length", call("cross", light_dir.ref(), axis))
-        le = _emitted_radiance(p, area)
+        le = _emitted_radiance(p)
         if light.has_shaping:
             le = le * _shaping(p, frame, -light_dir.ref())
-        cl = le * (2.0 * radius * sqrt(sy * sz) * sx * sin_axis
-                   / (dist2 * count * density.ref()))
+        # Normalized: over the area 2 pi r L, i.e. Le sin / pi per unit length.
+        width = _sized(p, 2.0 * radius * sqrt(sy * sz) * sx / density.ref(),
+                       per_length.ref() / math.pi)
+        cl = le * (width * sin_axis / (dist2 * count))
         _finish(b, p, light_dir.ref(), cl, sample_point)
         return
     phi = TWO_PI * u[1]
@@ -415,7 +495,8 @@ def _cylinder(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool)
     # Density in area: (density along the axis) / (2 pi r), scaled to world.
     inverse_pdf = TWO_PI * radius * area_scale / density.ref()
     light_dir, cl = _area_contribution(b, p, frame, light, sample_point,
-                                       frame.normal(0.0, cphi, sphi), area, inverse_pdf)
+                                       frame.normal(0.0, cphi, sphi), inverse_pdf,
+                                       per_length.ref())
     _finish(b, p, light_dir, cl, sample_point)
 
 
@@ -424,25 +505,28 @@ def _distant(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool) 
     theta_max = b.var("theta_max", call("clamp", call("radians", p["angle"]) * 0.5, 0.0, math.pi))
     sin_t = call("sin", theta_max.ref())
     sin2 = sin_t * sin_t
-    size = select(theta_max.ref() <= math.pi / 2.0, sin2 * math.pi, (2.0 - sin2) * math.pi)
     cos_t = call("cos", theta_max.ref())
     # 1 - cos(theta) without cancellation for the sun's half a degree.
     omc = select(cos_t > 0.0, sin2 / (1.0 + cos_t), 1.0 - cos_t)
+    # The solid angle 2 pi (1 - cos) over the schema's size factor (pi sin^2,
+    # or (2 - sin^2) pi past a hemisphere), sin^2 cancelled where it vanishes.
+    hemisphere = theta_max.ref() <= math.pi / 2.0
+    per_size = select(cos_t > 0.0, 2.0 / (1.0 + cos_t),
+                      2.0 * omc / select(hemisphere, sin2, 2.0 - sin2))
     count = call("to_float", b.global_("light_sample_count"))
-    le = _emitted_radiance(p, None)
+    le = _emitted_radiance(p)
     direction = b.var("direction", towards.ref())
     cl = b.var("cl", le / count)  # angle 0: irradiance Le along the axis
     with b.if_(theta_max.ref() > 0.0):
         b.set(direction, _cone_direction(towards.ref(), omc, _sample(b)))
-        radiance = select(p["normalize"], le / vmax(size, TINY), le)
-        b.set(cl, radiance * (TWO_PI * omc / count))
+        b.set(cl, le * (_sized(p, TWO_PI * omc, per_size) / count))
     _finish(b, p, direction.ref(), cl.ref(), None)
 
 
 def _dome(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool) -> None:
     u = b.var("u", _sample(b))
     count = call("to_float", b.global_("light_sample_count"))
-    le = _emitted_radiance(p, None)
+    le = _emitted_radiance(p)
     if str(light.params.get("texture:file", "") or ""):
         sample = b.var("env_sample", call("environment_sample", p["texture:file"], u.ref()))
         dome_dir = call("to_vector", call("xyz", sample.ref()))
