@@ -125,7 +125,34 @@ def sync_light(
 
 def _world(prim: Usd.Prim, frame: float) -> np.ndarray:
     matrix = UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode(frame))
-    return np.asarray(matrix, dtype=np.float64)
+    world = np.asarray(matrix, dtype=np.float64)
+    if not np.all(np.isfinite(world)):
+        raise InputError("world transform is not finite", where=_non_finite_op(prim, frame))
+    return world
+
+
+def _non_finite_op(prim: Usd.Prim, frame: float) -> str:
+    """The first transform op, on the light or an ancestor, whose value is
+    NaN or Inf (the light's xformOpOrder when none alone is)."""
+    time = Usd.TimeCode(frame)
+    for ancestor in (prim, *_ancestors(prim)):
+        xformable = UsdGeom.Xformable(ancestor)
+        if not xformable:
+            continue
+        for op in xformable.GetOrderedXformOps():
+            value = op.Get(time)
+            if value is not None and not np.all(np.isfinite(np.asarray(value, np.float64))):
+                return str(op.GetAttr().GetPath())
+    return f"{prim.GetPath()}.xformOpOrder"
+
+
+def _ancestors(prim: Usd.Prim) -> list[Usd.Prim]:
+    parents = []
+    parent = prim.GetParent()
+    while parent and not parent.IsPseudoRoot():
+        parents.append(parent)
+        parent = parent.GetParent()
+    return parents
 
 
 def check_light_value(value: Any, where: str) -> None:
