@@ -158,12 +158,14 @@ def bake_shot(scene: Scene, settings: BakeSettings = BakeSettings(),
     dfb = DeepFramebuffer(blocks, kept.count)
     timings["deep_framebuffer"] = time.perf_counter() - clock
 
+    shadow_geometry = _shadow_geometry(scene, tracer, shading)
     clock = time.perf_counter()
     variants = light_variants(scene, settings.light_samples, diagnostics)
+    # The preview sets the same from the stored shadow geometry.
+    services.translucent_shadows = shadow_geometry.translucent
     shaders = {m.name: _material_shaders(m, variants, services) for m in material_bakes}
     timings["glsl"] = time.perf_counter() - clock
 
-    shadow_geometry = _shadow_geometry(scene, tracer, shading)
     context = BakeContext(scene, settings, hits, kept, shading, services, light_programs,
                           lights, material_bakes, background_directions, background_samples,
                           timings)
@@ -331,8 +333,10 @@ def _graph_description(scene: Scene, dfb: DeepFramebuffer, variants: list[LightV
     nodes = []
     for block in dfb.blocks:
         if block.material == BACKGROUND:
+            # The block stays without a dome (one added in the preview shades it).
             domes = [light.path for light in scene.lights if light.type == "dome"]
-            nodes.append({"kind": "background", "block": block.material, "lights": domes})
+            if domes:
+                nodes.append({"kind": "background", "block": block.material, "lights": domes})
             continue
         nodes.append({"kind": "shade", "block": block.material,
                       "variants": ["ambient"] + [v.key for v in variants]})

@@ -25,11 +25,11 @@ import numpy as np
 
 from lightspeed.specialize.interpreter import run_program
 from lightspeed.specialize.shading_points import ShadingPoints, ShadingServices
-from lightspeed.specialize.usdshade_frontend import MaterialPrograms
+from lightspeed.specialize.usdshade_frontend import FALLBACK_MATERIAL_PATH, MaterialPrograms
 
 from .camera_rays import camera_rays
 from .ray_tracer import RayTracer
-from .scene import Camera, Scene
+from .scene import Camera, Mesh, Scene
 from .vec3 import dot3, unit3
 
 MAX_DERIVATIVE = 1e3  # footprints past this (grazing silhouettes) are clamped
@@ -182,7 +182,9 @@ class HitShading:
         self.depth_of_field = depth_of_field
         self.motion_times = np.asarray(scene.motion_times, np.float32)
         self.mesh_material = [materials.get(m.material_path) or materials[None] for m in scene.meshes]
-        self.mesh_opaque = np.array([mp.opaque for mp in self.mesh_material], dtype=bool)
+        self.mesh_opaque = np.array([mp.opaque or _display_opaque(mp, mesh)
+                                     for mp, mesh in zip(self.mesh_material, scene.meshes)],
+                                    dtype=bool)
         # Materials numbered so hits can be grouped by array ops.
         self.material_list: list[MaterialPrograms] = []
         index_of: dict[int, int] = {}
@@ -269,11 +271,22 @@ class HitShading:
             programs = self.material_list[int(key)]
             if programs.opaque:
                 continue
-            rows = np.nonzero(material_of_hit == key)[0]
+            rows = np.nonzero((material_of_hit == key) & ~self.mesh_opaque[hits.mesh])[0]
+            if len(rows) == 0:
+                continue
             points = self.shading_points(hits.take(rows))
             out = run_program(programs.opacity, points, diagnostics=self.services.diagnostics)
             alpha[rows] = out["Oi"]
         return alpha
+
+
+def _display_opaque(programs: MaterialPrograms, mesh: Mesh) -> bool:
+    """Whether Hydra's fallback material is opaque on this mesh: its opacity
+    is the ``displayOpacity`` primvar, 1 where the mesh has none."""
+    if programs.path != FALLBACK_MATERIAL_PATH:
+        return False
+    opacity = mesh.primvars.get("displayOpacity")
+    return opacity is None or bool(np.all(np.asarray(opacity.values) >= 1.0))
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

@@ -45,7 +45,7 @@ from .shot_bake import BakeSettings
 
 # Bump whenever the on-disk bake (bake_assets.py) or what the bake computes
 # changes meaning: every older bake then reports "format" as changed.
-BAKE_FORMAT_VERSION = 2  # 2: GLSL with the sample-list mode
+BAKE_FORMAT_VERSION = 3  # 2: GLSL with the sample-list mode; 3: only needed shadow code
 FORMAT_TOKEN = f"lightspeed-bake/{BAKE_FORMAT_VERSION}"
 
 HASH_CHARS = 20  # 80 bits: collisions are not a practical concern

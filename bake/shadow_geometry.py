@@ -34,3 +34,11 @@ class ShadowGeometry:
     @property
     def triangle_count(self) -> int:
         return int(self.triangles.shape[0])
+
+    @property
+    def translucent(self) -> bool:
+        """Whether any caster lets light through (not statically opaque, and
+        its centroid opacity below 1): only then do shadow maps need
+        translucency maps, and the light shaders their lookup."""
+        opaque = np.asarray(self.opaque, bool)
+        return bool(np.any(~opaque & (np.asarray(self.opacity, np.float32) < 1.0)))

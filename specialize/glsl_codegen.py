@@ -807,7 +807,9 @@ class _ShaderBuilder:
     def context_call(self, em: _BodyEmitter, node: Call) -> str:
         op, args = node.op, node.args
         if op in ("shadow", "shadow_dir"):
-            self.helpers.add("shadow")
+            # Without transparent casters the lookup has no translucency maps.
+            translucent = getattr(self.services, "translucent_shadows", True)
+            self.helpers.add("shadow" if translucent else "shadow_opaque")
             hook = "ls_shadow_hook" if op == "shadow" else "ls_shadow_dir_hook"
             return (f"{hook}({_vec(em, args[0], 3)}, {_vec(em, args[1], 3)}, "
                     f"{_scalar(em, args[2], 'int')})")

@@ -229,7 +229,7 @@ _FINITE = """// builtins "finite_or_zero"; also what the interpreter writes for 
 float ls_finite(float x) { return isnan(x) || isinf(x) ? 0.0 : x; }
 """ + _vectorized("ls_finite", 1)
 
-_SHADOW = """// SHADOW HOOKS (paper 6.1).  A full shader (the interpreter's oracle path)
+_SHADOW_HEAD = """// SHADOW HOOKS (paper 6.1).  A full shader (the interpreter's oracle path)
 // computes every light sample unoccluded, as the interpreter does for points
 // without a shadow query (ShadingServices.shadow = None).  In the preview's
 // sample-list mode the host binds the light's shadow map: a cube atlas of
@@ -252,10 +252,13 @@ uniform vec4 u_shadow_box;          // ortho: x0, y0, 1 / width, 1 / height
 uniform int u_shadow_size;          // texels per cube face / ortho side
 uniform float u_shadow_light_size;  // cube: light radius; ortho: tan(half angle)
 uniform float u_shadow_texel;       // ortho: world size of a texel
+"""
+_SHADOW_TRANSLUCENT_UNIFORMS = """\
 uniform int u_shadow_has_trans;     // 1: transparent casters have maps too
 uniform sampler2D u_shadow_trans_depth;  // nearest transparent caster
 uniform sampler2D u_shadow_trans;        // product of (1 - opacity) of them all
-const vec3 LS_FACE_F[6] = vec3[6](vec3(1, 0, 0), vec3(-1, 0, 0), vec3(0, 1, 0),
+"""
+_SHADOW_FETCH = """const vec3 LS_FACE_F[6] = vec3[6](vec3(1, 0, 0), vec3(-1, 0, 0), vec3(0, 1, 0),
                                   vec3(0, -1, 0), vec3(0, 0, 1), vec3(0, 0, -1));
 const vec3 LS_FACE_R[6] = vec3[6](vec3(0, 0, -1), vec3(0, 0, 1), vec3(1, 0, 0),
                                   vec3(1, 0, 0), vec3(1, 0, 0), vec3(-1, 0, 0));
@@ -268,6 +271,8 @@ float ls_sh_fetch(int face, ivec2 t) {
     t = clamp(t, ivec2(0), ivec2(u_shadow_size - 1));
     return texelFetch(u_shadow_map, ivec2(face * u_shadow_size + t.x, t.y), 0).r;
 }
+"""
+_SHADOW_TRANSLUCENCY = """\
 // What transparent casters in front of the point let through (a 3x3 mean).
 float ls_sh_translucency(int face, ivec2 centre, float depth, float bias) {
     if (u_shadow_has_trans == 0) return 1.0;
@@ -282,7 +287,15 @@ float ls_sh_translucency(int face, ivec2 centre, float depth, float bias) {
     }
     return t / 9.0;
 }
-float ls_shadow_lookup(vec3 p) {
+"""
+# A shot whose shadow casters are all opaque has no translucency maps: the
+# lookup leaves out their uniforms, samplers and gather ("model only what a
+# scene requires").
+_SHADOW_OPAQUE_CASTERS = """\
+// Every shadow caster of the shot is opaque: nothing lets light through.
+float ls_sh_translucency(int face, ivec2 centre, float depth, float bias) { return 1.0; }
+"""
+_SHADOW_LOOKUP = """float ls_shadow_lookup(vec3 p) {
     int face = 0;
     vec2 uv;
     float depth, texel_angle, bias, penumbra_per_depth;
@@ -355,6 +368,9 @@ float ls_shadow_dir_hook(vec3 p, vec3 direction, int light_index) {
     return 1.0;
 #endif
 }"""
+_SHADOW = (_SHADOW_HEAD + _SHADOW_TRANSLUCENT_UNIFORMS + _SHADOW_FETCH + _SHADOW_TRANSLUCENCY
+           + _SHADOW_LOOKUP)
+_SHADOW_OPAQUE = _SHADOW_HEAD + _SHADOW_FETCH + _SHADOW_OPAQUE_CASTERS + _SHADOW_LOOKUP
 
 _LATLONG = """// environment_map.direction_to_st / st_to_direction (the lat-long frame).
 vec2 ls_dir_to_st(vec3 d) {
@@ -394,6 +410,7 @@ SNIPPETS: dict[str, Snippet] = {
     "blackbody": Snippet(_blackbody_snippet()),
     "finite": Snippet(_FINITE),
     "shadow": Snippet(_SHADOW),
+    "shadow_opaque": Snippet(_SHADOW_OPAQUE),  # the same hooks, every caster opaque
     "latlong": Snippet(_LATLONG, ("atan2", "asin", "dot")),
     "uniform_env": Snippet(_UNIFORM_ENV, ("constants",)),
 }
