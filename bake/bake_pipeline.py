@@ -43,6 +43,7 @@ from .indirect_framebuffer import CulledSamples, build_indirect_framebuffer
 from .ray_tracer import RayTracer
 from .reference_render import _install_shadow_queries
 from .scene import Scene
+from .scene_requirements import RECORD_KEY, bake_record
 from .shading_samples import ShadingSamples, group_shading_samples, reference_bucket
 from .shadow_geometry import ShadowGeometry
 from .shot_bake import BakeSettings, MaterialShaders, ShotBake
@@ -170,6 +171,7 @@ def bake_shot(scene: Scene, settings: BakeSettings = BakeSettings(),
                           lights, material_bakes, background_directions, background_samples,
                           timings)
     stats = _statistics(hits, grouped, kept, ifb, material_bakes, width, height, timings)
+    stats[RECORD_KEY] = bake_record(context)  # what the scene uses (scene_requirements.py)
     bake = ShotBake(
         name=bake_name(scene.camera.path, settings, (width, height)),
         stage_path=scene.stage_path, camera_path=scene.camera.path, frame=scene.frame,
