@@ -407,6 +407,6 @@ def format_scene_requirements(report: dict) -> str:
     for label, key in (("kept for light edits", "kept_for_light_edits"),
                        ("generated without need", "generated_without_need")):
         items = report.get(key, [])
-        lines.append(f"  {label}: " + ("none" if not items else ""))
+        lines.append(f"  {label}:" + ("" if items else " none"))
         lines += [f"    - {item}" for item in items]
     return "\n".join(lines)
