@@ -173,8 +173,7 @@ class ShadowMapNode(GraphNode):
         shape = (8 * size, size) if spec.kind == "cube" else (size, size)
         program = self.program
         if spec.kind == "cube":
-            near = max(1e-4 * self.scene_size, 1e-5)
-            far = 4.0 * self.scene_size + float(np.linalg.norm(spec.center))
+            near, far = self._cube_range(np.asarray(spec.center, np.float64))
             program["u_kind"].value = 1
             program["u_origin"].value = tuple(float(v) for v in spec.center)
             program["u_range"].value = (near, far)
@@ -201,31 +200,48 @@ class ShadowMapNode(GraphNode):
         self.runs += 1
         return ShadowMap(textures, spec.key, uniforms)
 
+    def _cube_range(self, center: np.ndarray) -> tuple[float, float]:
+        """Near and far clipping distances of a cube map around ``center``,
+        both relative to the shot, never absolute: far just past the
+        farthest caster vertex (a triangle lies within the sphere through
+        its farthest corner), near a thousandth of the distance to the
+        nearest receiver (a caster nearer the centre than that is inside
+        any light but a near-point one).  A 1-unit set on a 1e5-unit
+        terrain keeps its shadows: the range follows the light's own
+        surroundings, not the extent of everything (it was a fraction of
+        the whole shot's extent, which clipped every nearby caster)."""
+        positions = self.casters.positions
+        reach = float(np.sqrt(((positions - center) ** 2).sum(axis=1).max())) if len(
+            positions) else self.scene_size
+        far = max(reach, 1e-30) * (1.0 + 1e-3)
+        nearest = float(np.sqrt(((self.receivers - center) ** 2).sum(axis=1).min())) if len(
+            self.receivers) else 1e-4 * far
+        return max(1e-3 * nearest, 1e-7 * far), far
+
     def _pass(self, shape: tuple[int, int], views: list, vao: Any, count: int,
               what: str) -> Any:
-        """One R32F map: ``depth`` of the nearest opaque caster (depth test),
-        the ``nearest`` transparent caster (min blending) or what all the
+        """One R32F map: the distance (cube) or depth (ortho) of the nearest
+        opaque caster - ``depth`` - or of the ``nearest`` transparent caster,
+        both by min blending of the linear float32 value (a depth buffer
+        would quantize the near-far range, which a shot's extent can make
+        1e5 times what a light's surroundings need); or what all the
         transparent casters let ``through`` (multiplicative blending)."""
         import moderngl
 
         ctx, program = self.ctx, self.program
         texture = ctx.texture(shape, 1, dtype="f4")
         texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
-        depth = ctx.depth_renderbuffer(shape) if what == "depth" else None
-        fbo = ctx.framebuffer(color_attachments=[texture], depth_attachment=depth)
+        fbo = ctx.framebuffer(color_attachments=[texture])
         fbo.use()
-        fbo.clear(1.0 if what == "through" else 1e30, 0.0, 0.0, 0.0, depth=1.0)
+        fbo.clear(1.0 if what == "through" else 1e30, 0.0, 0.0, 0.0)
         ctx.disable(moderngl.CULL_FACE)  # a caster shadows from both sides
-        if what == "depth":
-            ctx.enable(moderngl.DEPTH_TEST)
+        ctx.enable(moderngl.BLEND)
+        if what in ("depth", "nearest"):
+            ctx.blend_equation = moderngl.MIN
+            ctx.blend_func = moderngl.ONE, moderngl.ONE
         else:
-            ctx.enable(moderngl.BLEND)
-            if what == "nearest":
-                ctx.blend_equation = moderngl.MIN
-                ctx.blend_func = moderngl.ONE, moderngl.ONE
-            else:
-                ctx.blend_equation = moderngl.FUNC_ADD
-                ctx.blend_func = moderngl.ZERO, moderngl.SRC_COLOR
+            ctx.blend_equation = moderngl.FUNC_ADD
+            ctx.blend_func = moderngl.ZERO, moderngl.SRC_COLOR
         program["u_output"].value = 1 if what == "through" else 0
         for viewport, f, r, u in views:
             fbo.viewport = viewport
@@ -233,12 +249,9 @@ class ShadowMapNode(GraphNode):
                 program[name].value = tuple(float(x) for x in v)
             if count:
                 vao.render(moderngl.TRIANGLES, vertices=count)
-        ctx.disable(moderngl.DEPTH_TEST)
         ctx.disable(moderngl.BLEND)
         ctx.blend_equation = moderngl.FUNC_ADD
         fbo.release()
-        if depth is not None:
-            depth.release()
         return texture
 
     def _ortho_fit(self, f, r, u, size) -> tuple[tuple, float, float, float]:
