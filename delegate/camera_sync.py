@@ -19,6 +19,7 @@ from pxr import Usd, UsdGeom, UsdRender
 from lightspeed.bake.scene import Camera, RenderSettings
 from lightspeed.specialize.diagnostics import Diagnostics, InputError
 
+from .input_checks import non_finite_transform_error
 from .mesh_topology import read_only
 
 DEFAULT_RESOLUTION = (640, 360)
@@ -57,7 +58,7 @@ def sync_render_settings(
         )
     prim = settings.GetPrim()
     where = str(prim.GetPath())
-    authored = tuple(int(v) for v in settings.GetResolutionAttr().Get())
+    authored = _authored_resolution(settings.GetResolutionAttr().Get(), f"{where}.resolution")
     final = _checked_resolution(resolution or authored, f"{where}.resolution")
     policy = str(settings.GetAspectRatioConformPolicyAttr().Get() or "expandAperture")
     if policy not in CONFORM_POLICIES:
@@ -108,6 +109,19 @@ def _get_or(settings: UsdRender.Settings, getter: str, default):
         return default
     value = method().Get()
     return default if value is None else value
+
+
+def _authored_resolution(value, where: str) -> tuple[int, int]:
+    """The settings' ``resolution``: two finite whole numbers (a layer can
+    author the wrong type - ``float2 (nan, 8)`` - which the schema reads
+    back as it is)."""
+    try:
+        numbers = [float(v) for v in value]
+    except TypeError:
+        raise InputError(f"resolution must be two integers (got {value!r})", where=where) from None
+    if len(numbers) != 2 or not all(math.isfinite(v) and v == int(v) for v in numbers):
+        raise InputError(f"resolution must be two finite integers (got {value})", where=where)
+    return int(numbers[0]), int(numbers[1])
 
 
 def _checked_resolution(resolution, where: str) -> tuple[int, int]:
@@ -210,7 +224,7 @@ def sync_camera(
     near, far = (float(v) for v in camera.GetClippingRangeAttr().Get(time))
     if not (math.isfinite(near) and math.isfinite(far)) or near < 0 or far <= near:
         raise InputError(
-            f"clippingRange must satisfy 0 <= near < far (got ({near}, {far}))",
+            f"clippingRange must be finite with 0 <= near < far (got ({near}, {far}))",
             where=f"{path}.clippingRange",
         )
     f_stop = value(camera.GetFStopAttr(), "fStop")
@@ -236,7 +250,8 @@ def sync_camera(
         ]
     )
     if not np.all(np.isfinite(transforms)):
-        raise InputError("camera transform is not finite", where=f"{path}.xformOpOrder")
+        raise non_finite_transform_error(prim, motion_times, "camera transform")
+    exposure_scale = _exposure_scale(camera, time, path, value)
     if all(np.array_equal(transforms[0], m) for m in transforms[1:]):
         transforms = transforms[:1]
     return Camera(
@@ -257,8 +272,32 @@ def sync_camera(
         focus_distance=focus_distance,
         shutter_open=shutter_open,
         shutter_close=shutter_close,
-        exposure_scale=float(camera.ComputeLinearExposureScale(time)),
+        exposure_scale=exposure_scale,
     )
+
+
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def _exposure_scale(camera: UsdGeom.Camera, time: Usd.TimeCode, path: str, value) -> float:
+    """``ComputeLinearExposureScale`` once every input of it is finite, and
+    the scale itself a finite float32 (the preview multiplies in float32:
+    ``exposure = 200`` would make every lit pixel Inf)."""
+    for attr, name in (
+        (camera.GetExposureAttr(), "exposure"),
+        (camera.GetExposureIsoAttr(), "exposure:iso"),
+        (camera.GetExposureTimeAttr(), "exposure:time"),
+        (camera.GetExposureFStopAttr(), "exposure:fStop"),
+        (camera.GetExposureResponsivityAttr(), "exposure:responsivity"),
+    ):
+        value(attr, name)
+    scale = float(camera.ComputeLinearExposureScale(time))
+    if not (math.isfinite(scale) and abs(scale) <= FLOAT32_MAX):
+        raise InputError(
+            f"the linear exposure scale ({scale}) is not a finite float32: lower exposure",
+            where=f"{path}.exposure",
+        )
+    return scale
 
 
 def shutter_interval(prim: Usd.Prim, frame: float) -> tuple[float, float]:

@@ -20,6 +20,8 @@ from lightspeed.bake.scene import Connection, Material, ShaderInput, ShaderNode,
 from lightspeed.specialize.diagnostics import Diagnostics, InputError
 from lightspeed.specialize.shader_registry import is_supported_shader
 
+from .input_checks import check_finite_value
+
 UNIVERSAL_RENDER_CONTEXT = UsdShade.Tokens.universalRenderContext  # ""
 
 
@@ -231,10 +233,14 @@ class MaterialSync:
                     param_path=str(attr.GetPath()),
                 )
             producer_path = str(producer.GetPath())
+            value = plain_value(producer.Get(time), producer_path, self.diagnostics)
+            # The attribute that holds the value is the one to fix (a
+            # material's interface input when the shader reads one).
+            check_finite_value(value, name, producer_path)
             return ShaderInput(
                 name=name,
                 type_name=type_name,
-                value=plain_value(producer.Get(time), producer_path, self.diagnostics),
+                value=value,
                 param_path=producer_path,
             )
         # Connected to an interface input that holds no value: the shader's

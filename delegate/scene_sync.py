@@ -37,6 +37,7 @@ from lightspeed.specialize.diagnostics import Diagnostics, InputError
 
 from . import implicit_gprims
 from .camera_sync import select_camera, shutter_interval, sync_camera, sync_render_settings
+from .input_checks import non_finite_transform_error
 from .light_sync import LIGHT_SCHEMAS, sync_light, unsupported_light_reason
 from .material_sync import MaterialSync, binding_purposes, bound_material, material_bind_subsets
 from .mesh_topology import Triangulation, read_only, triangulate
@@ -426,6 +427,13 @@ class _SceneBuilder:
                 f"points holds {type(value).__name__} values, not an array of 3-vectors"
             )
         check_finite(authored, f"{path}.points")
+        for name in ("velocities", "accelerations"):
+            # Checked even when the shutter is closed: an authored NaN is an
+            # error whether or not this frame happens to read it.
+            attr = prim.GetAttribute(name)
+            motion = vec3_rows(attr.Get(Usd.TimeCode(self.frame))) if attr.HasValue() else None
+            if motion is not None:
+                check_finite(motion, f"{path}.{name}")
         if authored.shape[0] == 0:
             raise _UnrenderableError("the mesh has no points")
         samples = None
@@ -557,7 +565,9 @@ class _SceneBuilder:
         """Emit the meshes of one placement of ``local`` under ``transforms``
         (T, 4, 4): world points, winding, normals, one Mesh per part."""
         if not np.all(np.isfinite(transforms)):
-            raise InputError("world transform is not finite", where=f"{local.path}.xformOpOrder")
+            raise non_finite_transform_error(
+                self.stage.GetPrimAtPath(link_path), self.times, "world transform"
+            )
         count = max(transforms.shape[0], local.points.shape[0])
         world = np.stack(
             [
@@ -645,6 +655,25 @@ class _SceneBuilder:
                 f"{len(prototypes)} prototypes",
                 where=f"{path}.protoIndices",
             )
+        for attr in (
+            instancer.GetPositionsAttr(),
+            instancer.GetOrientationsAttr(),
+            instancer.GetOrientationsfAttr(),
+            instancer.GetScalesAttr(),
+            instancer.GetVelocitiesAttr(),
+            instancer.GetAngularVelocitiesAttr(),
+            instancer.GetAccelerationsAttr(),
+        ):
+            values = attr.Get(time) if attr.HasValue() else None
+            if values is not None and len(values):
+                rows = np.asarray(
+                    [
+                        (v.GetReal(), *v.GetImaginary()) if hasattr(v, "GetReal") else tuple(v)
+                        for v in values
+                    ],
+                    dtype=np.float64,
+                )
+                check_finite(rows, str(attr.GetPath()))
         per_time = instancer.ComputeInstanceTransformsAtTimes(
             [Usd.TimeCode(t) for t in self.times],
             time,
