@@ -18,6 +18,7 @@ from __future__ import annotations
 import os
 import re
 import tempfile
+import warnings
 from typing import Iterable
 
 import numpy as np
@@ -62,13 +63,47 @@ def light_part_names(paths: Iterable[str]) -> dict[str, str]:
     return names
 
 
-def write_exr(result: RenderResult, path: str, metadata: dict[str, str] | None = None) -> None:
+def report_non_finite(array: np.ndarray, name: str, path: str,
+                      diagnostics: Diagnostics | None, *, inf_allowed: bool = False) -> int:
+    """Pixels of part ``name`` of the EXR at ``path`` holding NaN/Inf,
+    reported - a ``non-finite`` warning in ``diagnostics``, else a Python
+    `RuntimeWarning` - so none is ever written silently.  The writer writes
+    what it is given (renderers zero and report their own non-finite pixels
+    before this point; an EXR from elsewhere may hold them on purpose).
+    ``inf_allowed``: +Inf is the part's own value for "nothing here" (depth
+    where nothing was hit); NaN and -Inf still count."""
+    array = np.asarray(array)
+    if array.dtype.kind != "f":
+        return 0
+    bad = (np.isnan(array) | np.isneginf(array)) if inf_allowed else ~np.isfinite(array)
+    if not bad.any():
+        return 0
+    pixels = bad.reshape(bad.shape[0], bad.shape[1], -1).any(axis=-1) if bad.ndim >= 2 else bad
+    count = int(pixels.sum())
+    message = f"{count} pixels of {name} are NaN/Inf (written as they are)"
+    if diagnostics is not None:
+        diagnostics.warn("non-finite", path, message)
+    else:
+        warnings.warn(f"{path}: {message}", RuntimeWarning, stacklevel=4)
+    return count
+
+
+def write_exr(result: RenderResult, path: str, metadata: dict[str, str] | None = None,
+              diagnostics: Diagnostics | None = None) -> None:
+    """Every AOV of ``result`` as one part of a multi-part EXR (see the
+    module docstring).  A part holding NaN/Inf is reported
+    (`report_non_finite`) and says so in its header
+    (``lightspeed:nonFinitePixels``)."""
     import OpenEXR
 
-    def header(name: str) -> dict:
+    def header(name: str, array: np.ndarray | None = None, inf_allowed: bool = False) -> dict:
         h = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
         for key, value in (metadata or {}).items():
             h[f"lightspeed:{key}"] = str(value)
+        if array is not None:
+            count = report_non_finite(array, name, path, diagnostics, inf_allowed=inf_allowed)
+            if count:
+                h["lightspeed:nonFinitePixels"] = str(count)
         return h
 
     def channels(array: np.ndarray, names: str) -> dict:
@@ -77,17 +112,20 @@ def write_exr(result: RenderResult, path: str, metadata: dict[str, str] | None =
             return {names: array}
         return {c: np.ascontiguousarray(array[..., i]) for i, c in enumerate(names)}
 
+    beauty = result.beauty.astype(np.float32)
+    depth = result.depth.astype(np.float32)
+    normal = result.normal.astype(np.float32)
     parts = [
-        OpenEXR.Part(header("beauty"), channels(result.beauty.astype(np.float32), "RGBA"), name="beauty"),
-        OpenEXR.Part(header("depth"), {"Z": result.depth.astype(np.float32)}, name="depth"),
-        OpenEXR.Part(header("normal"), channels(result.normal.astype(np.float32), "XYZ"), name="normal"),
+        OpenEXR.Part(header("beauty", beauty), channels(beauty, "RGBA"), name="beauty"),
+        OpenEXR.Part(header("depth", depth, inf_allowed=True), {"Z": depth}, name="depth"),
+        OpenEXR.Part(header("normal", normal), channels(normal, "XYZ"), name="normal"),
         OpenEXR.Part(header("primId"), {"id": result.prim_id.astype(np.uint32)}, name="primId"),
     ]
     for light_path, part_name in light_part_names(result.lights).items():
-        h = header(part_name)
+        light = result.lights[light_path].astype(np.float32)
+        h = header(part_name, light)
         h["lightspeed:lightPath"] = light_path
-        parts.append(OpenEXR.Part(h, channels(result.lights[light_path].astype(np.float32), "RGB"),
-                                  name=part_name))
+        parts.append(OpenEXR.Part(h, channels(light, "RGB"), name=part_name))
     atomic_write(path, lambda temp: OpenEXR.File(parts).write(temp))
 
 

@@ -33,11 +33,12 @@ from lightspeed.bake.scene import Light, Scene
 from lightspeed.bake.shot_bake import ShotBake
 from lightspeed.bake.shot_setup import lower_scene_materials, render_space_light
 from lightspeed.bake.specialization import file_stem, light_variant_key
+from lightspeed.delegate.input_checks import is_finite_value
 from lightspeed.graph.preview_graph import PreviewGraph, ProgressiveFrame
 from lightspeed.graph.preview_inputs import IndirectFramebufferData, PreviewLight, ShadingBlock, \
     ShadowCasters, ShadowSpec
 from lightspeed.specialize.cache_compression import apply_compression
-from lightspeed.specialize.diagnostics import Diagnostics, LightspeedError
+from lightspeed.specialize.diagnostics import Diagnostics, InputError, LightspeedError
 from lightspeed.specialize.glsl_codegen import generate_shader
 from lightspeed.specialize.light_shaders import background_dynamic_program, lower_light
 from lightspeed.specialize.shading_points import ShadingServices
@@ -61,7 +62,8 @@ class PreviewSession:
     stage on disk and its bake layer).  Edit with `set` (any light input or
     editable material parameter, by USD attribute path), `set_light_transform`,
     `add_light` and `remove_light`; get images with `render` (progressive,
-    within a budget) or `render_level`."""
+    within a budget) or `render_level`.  No image leaves the session with a
+    NaN or Inf in it unreported (`_finite`)."""
 
     def __init__(self, scene: Scene, bake: ShotBake, *, ctx: Any = None,
                  diagnostics: Diagnostics | None = None, resolve_mode: str = "gather",
@@ -232,6 +234,9 @@ class PreviewSession:
         for material, state in self.materials.items():
             uniform = state.parameter_paths.get(attribute_path)
             if uniform is not None:
+                if not is_finite_value(value):
+                    raise InputError(f"not finite ({value}); the preview keeps the last value",
+                                     where=attribute_path)
                 self.graph.set_material_parameters(material, {uniform: value})
                 return "material"
         raise LightspeedError(f"{attribute_path}: not an input of a light on the stage nor an "
@@ -287,17 +292,55 @@ class PreviewSession:
         normal = np.where((front >= 0)[..., None], normals[np.maximum(front, 0)], 0.0)
         return ifb.depth, normal.astype(np.float32), ifb.prim_id
 
+    # Every image the graph hands back passes `_finite` on its way to the
+    # user: the GPU has no input validation of its own, so a value that got
+    # past sync (a host setting bindings directly, a float32 overflow of
+    # finite inputs) is reported and zeroed here, as the reference renderer
+    # does for its images - no NaN or Inf reaches a pixel unreported.
     def render(self, budget_ms: float | None = None, last_level: str = "final"
                ) -> ProgressiveFrame:
-        return self.graph.render(budget_ms, last_level)
+        frame = self.graph.render(budget_ms, last_level)
+        return replace(frame, image=self._finite(frame.image, f"level {frame.level}"))
 
     def render_level(self, level: str) -> np.ndarray:
-        return self.graph.render_level(level)
+        return self._finite(self.graph.render_level(level), f"level {level}")
+
+    def render_uncached(self, level: str) -> np.ndarray:
+        """Level ``level`` shaded afresh, the light cache bypassed (see
+        `PreviewGraph.render_uncached`)."""
+        return self._finite(self.graph.render_uncached(level), f"level {level}, uncached")
 
     def render_light_groups(self, level: str) -> dict[str, np.ndarray]:
         """Per light path its contribution alone, and "unlit" (see
         `PreviewGraph.render_light_groups`)."""
-        return self.graph.render_light_groups(level)
+        return {key: self._finite(image, f"level {level}, light group {key}")
+                for key, image in self.graph.render_light_groups(level).items()}
+
+    def display_image(self, level: str, **kwargs) -> np.ndarray:
+        """Level ``level`` through the OCIO display transform (uint8, see
+        `PreviewGraph.display_image`); the linear image is checked first, so
+        a non-finite pixel is reported even where only the display is seen."""
+        self.render_level(level)
+        return self.graph.display_image(level, **kwargs)
+
+    def _finite(self, image: np.ndarray, what: str) -> np.ndarray:
+        """``image`` with every NaN/Inf value set to 0, in place (the graph's
+        cached copy is the one corrected), reported once per distinct
+        occurrence as a ``non-finite`` warning at the stage naming the bake,
+        ``what`` was rendered, the pixel count and the first pixel."""
+        bad = ~np.isfinite(image)
+        if not bad.any():
+            return image
+        pixels = bad.reshape(image.shape[0], image.shape[1], -1).any(axis=-1)
+        row, col = (int(v) for v in np.argwhere(pixels)[0])
+        self.diagnostics.warn(
+            "non-finite", self.bake.stage_path,
+            f"preview of bake {self.bake.name} ({what}): {int(pixels.sum())} pixels were NaN/Inf "
+            f"(the first at x={col}, y={row}); set to 0")
+        if not image.flags.writeable:
+            image = image.copy()
+        image[bad] = 0.0
+        return image
 
     def update_light(self, light: Light) -> None:
         """Replace a light's whole state (a host's re-synced light Sprim),

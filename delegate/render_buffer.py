@@ -127,7 +127,11 @@ class RenderBuffer:
         import OpenEXR
 
         names = {1: ["Y"], 3: ["R", "G", "B"], 4: ["R", "G", "B", "A"]}[self.descriptor.components]
+        from lightspeed.bake.image_output import report_non_finite
+
         pixels = self._pixels
+        # No NaN/Inf written silently (depth's +Inf means nothing was hit).
+        report_non_finite(pixels, self.name, path, None, inf_allowed=self.name == DEPTH)
         if self.descriptor.dtype == np.int32:
             pixels = np.maximum(pixels, 0).astype(np.uint32)
         channels = {n: np.ascontiguousarray(pixels[..., i]) for i, n in enumerate(names)}

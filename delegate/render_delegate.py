@@ -446,7 +446,7 @@ class LightspeedRenderDelegate:
             from lightspeed.graph.preview_graph import ProgressiveFrame
 
             clock = time.perf_counter()
-            image = self.session.graph.render_uncached(last)
+            image = self.session.render_uncached(last)
             return ProgressiveFrame(image, last, True, {last: time.perf_counter() - clock})
         return self.session.render(float(self.settings["lightspeed:budgetMs"]), last)
 
@@ -464,9 +464,9 @@ class LightspeedRenderDelegate:
         """The image through the OCIO display/view of the settings (uint8)."""
         level = level or self.settings["lightspeed:refinementLevel"]
         s = self.settings
-        return self.session.graph.display_image(level, config_path=s["ocio:config"] or None,
-                                                display=s["ocio:display"] or None,
-                                                view=s["ocio:view"] or None)
+        return self.session.display_image(level, config_path=s["ocio:config"] or None,
+                                          display=s["ocio:display"] or None,
+                                          view=s["ocio:view"] or None)
 
     # ----------------------------------------------------------- lifetime
     def release(self) -> None:
