@@ -126,10 +126,12 @@ class ShadowMapNode(GraphNode):
         self.scene_size = float(np.linalg.norm(extent)) or 1.0
 
     def _vertex_array(self, mask: np.ndarray | None) -> tuple[Any, int]:
-        """The opaque triangles of the prims ``mask`` lets cast."""
+        """The opaque triangles of the prims ``mask`` lets cast: those of
+        opaque prims, and those of transparent prims whose centroid opacity
+        is 1 (else they would cast in neither pass)."""
         key = b"all" if mask is None else np.packbits(mask).tobytes()
         if key not in self._indices:
-            keep = self.casters.opaque.copy()
+            keep = self.casters.opaque | (self.opacity >= 1.0)
             if mask is not None:
                 ids = self.casters.prim_id
                 inside = ids < len(mask)

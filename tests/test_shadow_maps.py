@@ -184,3 +184,50 @@ def test_a_white_shadow_colour_undoes_the_shadow(full_shot):
     # Red shadows: red as if unshadowed, green and blue as the black shadow.
     np.testing.assert_allclose(tinted[..., 0], unshadowed[..., 0], atol=1e-6)
     np.testing.assert_allclose(tinted[..., 1:3], shadowed[..., 1:3], atol=1e-6)
+
+
+def test_the_opaque_triangles_of_a_partly_transparent_prim_cast_depth(tmp_path):
+    """A card whose left face is opaque (displayOpacity 1) and right face
+    half transparent: the prim is not opaque, but its left triangles have
+    centroid opacity 1 and must shadow like an opaque caster (dark, as the
+    ray-traced reference), the right ones pass half the light."""
+    from pxr import Gf, Sdf, UsdGeom
+
+    from stage_factory import add_light, add_quad, add_top_camera, lambert_material, \
+        new_stage, pixel_world_xy
+
+    path = tmp_path / "card.usda"
+    stage = new_stage(path)
+    add_top_camera(stage, 4.0, (32, 32))
+    add_quad(stage, "/World/Ground", 2.0, material=lambert_material(stage, "/World/Looks/G"))
+    card = UsdGeom.Mesh.Define(stage, "/World/Card")
+    card.CreatePointsAttr([Gf.Vec3f(x, y, 1.0) for y in (-0.5, 0.5) for x in (-1.0, 0.0, 1.0)])
+    card.CreateFaceVertexCountsAttr([4, 4])
+    card.CreateFaceVertexIndicesAttr([0, 1, 4, 3, 1, 2, 5, 4])
+    card.CreateSubdivisionSchemeAttr("none")
+    UsdGeom.PrimvarsAPI(card).CreatePrimvar(
+        "displayOpacity", Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.uniform).Set([1.0, 0.5])
+    # A small light behind the card in y: its shadow lands on open ground at
+    # y = 1 (the card's centres projected from the light onto z = 0).
+    light_at = np.array([0.0, -6.0, 7.0])
+    add_light(stage, "sphere", "/World/Lights/Key", translate=tuple(light_at), radius=0.05,
+              intensity=2000.0)
+    stage.GetRootLayer().Save()
+    scene, bake = shot_of(path)
+    truth, unshadowed = reference(scene, shadows=True), reference(scene, shadows=False)
+    with PreviewSession(scene, bake, shadows=True) as s:
+        image = s.render_level("final").copy()
+        s.set_shadows(False)
+        unmapped = s.render_level("final")
+    xy = pixel_world_xy(4.0, (32, 32))
+
+    def at(img, x, y):
+        d = np.hypot(xy[..., 0] - x, xy[..., 1] - y)
+        return float(img[..., :3][d < 0.2].mean())
+
+    scale = light_at[2] / (light_at[2] - 1.0)  # card plane z=1 projected to z=0
+    left = (-0.5 * scale, light_at[1] + (0.0 - light_at[1]) * scale)
+    right = (0.5 * scale, left[1])
+    for shadowed, open_sky in ((truth, unshadowed), (image, unmapped)):
+        assert at(shadowed, *left) <= 0.05 * at(open_sky, *left)
+        assert at(shadowed, *right) == pytest.approx(0.5 * at(open_sky, *right), rel=0.2)
