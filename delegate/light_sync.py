@@ -20,6 +20,7 @@ from pxr import Sdf, Usd, UsdGeom, UsdLux
 from lightspeed.bake.scene import Light
 from lightspeed.specialize.diagnostics import Diagnostics, InputError
 
+from .input_checks import non_finite_transform_error
 from .material_sync import plain_value
 from .mesh_topology import read_only
 
@@ -127,32 +128,8 @@ def _world(prim: Usd.Prim, frame: float) -> np.ndarray:
     matrix = UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode(frame))
     world = np.asarray(matrix, dtype=np.float64)
     if not np.all(np.isfinite(world)):
-        raise InputError("world transform is not finite", where=_non_finite_op(prim, frame))
+        raise non_finite_transform_error(prim, [frame], "light transform")
     return world
-
-
-def _non_finite_op(prim: Usd.Prim, frame: float) -> str:
-    """The first transform op, on the light or an ancestor, whose value is
-    NaN or Inf (the light's xformOpOrder when none alone is)."""
-    time = Usd.TimeCode(frame)
-    for ancestor in (prim, *_ancestors(prim)):
-        xformable = UsdGeom.Xformable(ancestor)
-        if not xformable:
-            continue
-        for op in xformable.GetOrderedXformOps():
-            value = op.Get(time)
-            if value is not None and not np.all(np.isfinite(np.asarray(value, np.float64))):
-                return str(op.GetAttr().GetPath())
-    return f"{prim.GetPath()}.xformOpOrder"
-
-
-def _ancestors(prim: Usd.Prim) -> list[Usd.Prim]:
-    parents = []
-    parent = prim.GetParent()
-    while parent and not parent.IsPseudoRoot():
-        parents.append(parent)
-        parent = parent.GetParent()
-    return parents
 
 
 def check_light_value(value: Any, where: str) -> None:

@@ -362,7 +362,7 @@ def _render_stage(stage_path: str, args, diagnostics: Diagnostics, progress: Pro
     progress("writing", 0.0)
     metadata = {"stage": os.path.abspath(stage_path), "camera": scene.camera.path,
                 "frame": scene.frame, "samples": args.samples, "seed": args.seed}
-    write_exr(result, exr_path, metadata)
+    write_exr(result, exr_path, metadata, diagnostics=diagnostics)
     display, view = write_display_png(result.beauty, png_path, display=args.display,
                                       view=args.view, diagnostics=diagnostics)
     progress("writing", 1.0)
@@ -517,7 +517,8 @@ def cmd_bake(args, diagnostics: Diagnostics, progress: Progress) -> dict:
         progress("cpu preview", 0.0)
         preview = preview_render_result(bake, context, shade_from_deep_framebuffer(context))
         write_exr(preview, args.cpu_preview, {"stage": os.path.abspath(args.stage),
-                                              "camera": scene.camera.path, "bake": name})
+                                              "camera": scene.camera.path, "bake": name},
+                  diagnostics=diagnostics)
         result["outputs"].append(os.path.abspath(args.cpu_preview))
         progress("cpu preview", 1.0)
     stats = dict(bake.stats)

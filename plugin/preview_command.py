@@ -132,12 +132,12 @@ def write_preview(session, level: str, image: np.ndarray, exr: str | None, png: 
         depth, normal, prim_id = session.static_aovs()
         result = RenderResult(session.bake.width, session.bake.height,
                               image.astype(np.float32), depth, normal, prim_id, {})
-        write_exr(result, exr, metadata)
+        write_exr(result, exr, metadata, diagnostics=session.diagnostics)
         written.append(os.path.abspath(exr))
     if png:
         # The display transform runs on the GPU, on the level last rendered.
-        rgb = session.graph.display_image(level, display=getattr(args, "display", None),
-                                          view=getattr(args, "view", None))
+        rgb = session.display_image(level, display=getattr(args, "display", None),
+                                    view=getattr(args, "view", None))
         atomic_write(png, lambda temp: Image.fromarray(rgb, "RGB").save(temp, format="PNG"))
         written.append(os.path.abspath(png))
     return written

@@ -100,7 +100,7 @@ def reference_render(stage: str, resolution, samples: int, out_dir: str,
     result = render_reference(scene, settings, diagnostics, progress)
     seconds = time.perf_counter() - clock
     path = os.path.join(out_dir, f"reference_s{samples}.exr")
-    write_exr(result, path, {"stage": os.path.abspath(stage), "samples": samples})
+    write_exr(result, path, {"stage": os.path.abspath(stage), "samples": samples}, diagnostics)
     return np.asarray(result.beauty, np.float64)[..., :3], seconds, os.path.abspath(path)
 
 
