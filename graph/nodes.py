@@ -271,12 +271,17 @@ void main() {
     int begin = int(ls_u(u_offsets, p));
     int end = int(ls_u(u_offsets, p + 1));
     vec3 sum = vec3(0.0);
+    float non_finite = 0.0;  // shading samples whose colour was not finite
     for (int e = begin; e < end; ++e) {
         int pos = int(ls_u(u_positions, e));
         float w = texelFetch(u_weights, ivec2(e %% DATA_W, e / DATA_W), 0).r;
-        sum += w * texelFetch(u_radiance, ivec2(pos %% RAD_W, pos / RAD_W), 0).rgb;
+        vec4 radiance = texelFetch(u_radiance, ivec2(pos %% RAD_W, pos / RAD_W), 0);
+        sum += w * radiance.rgb;
+        non_finite = max(non_finite, radiance.a);
     }
-    ls_color = vec4(sum * u_exposure, texelFetch(u_alpha, px, 0).r);
+    // A pixel reached by one is NaN, for the session to report and zero.
+    vec3 rgb = non_finite > 0.5 ? vec3(uintBitsToFloat(0x7fc00000u)) : sum * u_exposure;
+    ls_color = vec4(rgb, texelFetch(u_alpha, px, 0).r);
 }
 """ % {"data": DATA_WIDTH, "radiance": RADIANCE_WIDTH}
 
@@ -297,7 +302,9 @@ void main() {
     int p = int(texelFetch(u_pixels, at, 0).r);
     int pos = int(texelFetch(u_positions, at, 0).r);
     float w = texelFetch(u_weights, at, 0).r;
-    v_color = w * u_exposure * texelFetch(u_radiance, ivec2(pos %% RAD_W, pos / RAD_W), 0).rgb;
+    vec4 radiance = texelFetch(u_radiance, ivec2(pos %% RAD_W, pos / RAD_W), 0);
+    v_color = radiance.a > 0.5 ? vec3(uintBitsToFloat(0x7fc00000u))  // as the gather does
+                               : w * u_exposure * radiance.rgb;
     vec2 centre = (vec2(p %% u_image_size.x, p / u_image_size.x) + 0.5) / vec2(u_image_size);
     gl_Position = vec4(centre * 2.0 - 1.0, 0.0, 1.0);
     gl_PointSize = 1.0;

@@ -1461,9 +1461,9 @@ def generate_shader(dynamic: Program, light: Any, layout: ChannelLayout, *, name
     else:
         body += ["    vec3 o_Ci = ls_surface(false);"]
     body += ["#ifdef LS_SAMPLE_LIST",
-             "    ls_color = vec4(ls_finite(o_Ci) * u_output_scale, 1.0);",
+             "    ls_color = vec4(ls_finite(o_Ci), ls_non_finite(o_Ci)) * u_output_scale;",
              "#else",
-             "    ls_color = vec4(ls_finite(o_Ci), 1.0);",
+             "    ls_color = vec4(ls_finite(o_Ci), ls_non_finite(o_Ci));",
              "#endif", "}"]
 
     surface = ["// The surface; with ls_lit false its light loop is skipped (the unlit term).",

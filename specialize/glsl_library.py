@@ -227,7 +227,12 @@ vec3 ls_blackbody(float kelvin) {{
 _FINITE = """// builtins "finite_or_zero"; also what the interpreter writes for a
 // non-finite output component.
 float ls_finite(float x) { return isnan(x) || isinf(x) ? 0.0 : x; }
-""" + _vectorized("ls_finite", 1)
+""" + _vectorized("ls_finite", 1) + """
+// 1 where a shading sample's colour was not finite (and written as 0): the
+// alpha of a shading pass, summed like the colour, so the resolve can mark
+// the pixels it reaches and the session report them - never dropped silently.
+float ls_non_finite(vec3 c) { return any(isnan(c)) || any(isinf(c)) ? 1.0 : 0.0; }
+"""
 
 _SHADOW_HEAD = """// SHADOW HOOKS (paper 6.1).  A full shader (the interpreter's oracle path)
 // computes every light sample unoccluded, as the interpreter does for points

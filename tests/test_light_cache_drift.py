@@ -26,8 +26,7 @@ from lightspeed.bake.bake_pipeline import bake_shot
 from lightspeed.bake.shot_bake import BakeSettings
 from lightspeed.delegate.preview_session import PreviewSession
 from lightspeed.delegate.scene_sync import sync_stage
-from lightspeed.graph.preview_graph import DRIFT_ABSOLUTE, DRIFT_RELATIVE, FLOAT32_ULP, \
-    MAX_ACTIVE_LIGHTS
+from lightspeed.graph.preview_graph import DRIFT_RELATIVE, FLOAT32_ULP, MAX_ACTIVE_LIGHTS
 from lightspeed.graph.refinement import LEVELS
 
 from stage_factory import add_light, add_quad, add_top_camera, lambert_material, new_stage

@@ -16,13 +16,17 @@ commands exit 1 with that message on stderr.
 On the way out, the reference renderer zeroes and reports non-finite pixels
 (`bake/reference_render.py`); the GPU preview does the same in
 `PreviewSession` for every image it hands back.  The generated shaders
-already write 0 for a shading sample whose colour is not finite
-(`glsl_codegen`'s ``ls_finite``), so what can still reach a pixel is made
-after shading: the light cache's sums and the resolve's exposure.  The tests
-drive both - the exposure uniform set to Inf straight into the graph (past
-the camera's validation), and a finite emission at float32's largest value,
-whose sum with a light overflows - and check the report (count and first
-pixel equal to the raw graph image's) and that exactly those values became 0.
+write 0 for a shading sample whose colour is not finite (`glsl_codegen`'s
+``ls_finite``: the light cache must not hold an Inf) and flag it in the
+pass's alpha, and the resolve makes a pixel a flagged sample reaches NaN,
+so the session reports it too.  What else can reach a pixel is made after
+shading: the light cache's sums and the resolve's exposure.  The tests
+drive all three - the exposure uniform set to Inf straight into the graph
+(past the camera's validation), a finite emission at float32's largest
+value whose sum with a light overflows, and a light bright enough that the
+lit surface overflows inside its shader - and check the report (count and
+first pixel equal to the raw graph image's) and that exactly those values
+became 0.
 The EXR writer, last, reports (and flags in the part's header) every part
 that still holds NaN/Inf: it writes what it is given, never silently.
 """
@@ -332,6 +336,29 @@ def test_a_float32_overflow_of_finite_inputs_is_reported_and_zeroed(shot):
         assert_reported_and_zeroed(session, raw, frame.image, "level final")
         bad = ~np.isfinite(raw).all(axis=-1)
         assert not (bad & ~covered_by(bake, BALL_LOOK)).any()
+
+
+def test_a_shading_sample_whose_colour_overflows_is_reported_not_dropped(shot):
+    """The ball's emission at float32's largest value, and the key light at
+    1e36 (finite radiance, every input check passes): the lit ball is
+    emission + ~1e33, past float32 - Inf inside the light's shader, which
+    writes 0 there (the cache must not hold an Inf) and flags the sample.
+    The resolve turns a pixel reached by a flagged sample into NaN, and the
+    session reports it: every such pixel shows the ball."""
+    scene, bake = shot
+    with PreviewSession(scene, bake, shadows=False) as session:
+        key = session.scene_lights["/World/Key"][1]
+        session.set(EMISSION, (FLOAT32_MAX,) * 3)
+        session.set(key.param_paths["intensity"], 1e36)
+        raw = session.graph.render_level("final").copy()
+        image = session.render_level("final")
+        flagged = np.isnan(raw[..., :3]).all(axis=-1)
+        assert flagged.any() and not (flagged & ~covered_by(bake, BALL_LOOK)).any()
+        assert_reported_and_zeroed(session, raw, image, "level final")
+        # Dimmed again, the flags leave the cache with the light's old
+        # contribution (subtracted like its colour): no pixel is flagged.
+        session.set(key.param_paths["intensity"], 6.0)
+        assert not np.isnan(session.graph.render_level("final")).any()
 
 
 def test_light_groups_and_the_display_image_are_guarded_too(shot):
