@@ -246,7 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--samples", type=_int_list, default=None, metavar="S[,S...]",
                        help="visibility samples per pixel side to try (default 2,4)")
     bench.add_argument("--shading-rate", type=_float_list, default=None, metavar="R[,R...]",
-                       help="shading rates to try (default 1,2)")
+                       help="shading rates to try (default 0.25,1,2)")
     bench.add_argument("--shadow-map", type=_int_list, default=None, metavar="N[,N...]",
                        help="cube-face shadow map sizes to try (default 256,1024)")
     bench.add_argument("--edits", type=_positive_int, default=5,

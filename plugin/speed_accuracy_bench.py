@@ -41,7 +41,7 @@ from lightspeed.specialize.diagnostics import Diagnostics, LightspeedError
 
 LEVEL_NAMES = ("coarse", "half", "pixel", "final")
 DEFAULT_SAMPLES = (2, 4)
-DEFAULT_SHADING_RATES = (1.0, 2.0)
+DEFAULT_SHADING_RATES = (0.25, 1.0, 2.0)  # 0.25: per-sample shading at S <= 4
 DEFAULT_SHADOW_MAPS = (256, 1024)
 DEMO_RESOLUTION = (320, 180)
 DEMO_KEY_LIGHT = "/World/Lights/Key"
@@ -319,9 +319,12 @@ def run_bench(stage: str, *, resolution, samples: list[int], shading_rates: list
     front = pareto_front([(r["edit_seconds"], r["mean_abs_error_percent"]) for r in rows])
     for row, on_front in zip(rows, front):
         row["pareto"] = on_front
-    best = next(b for b in bakes if b["samples"] == max(samples))
+    # The ratios are the most accurate bake's: the most samples, the finest
+    # shading rate.
+    best = next(b for b in bakes if b["samples"] == max(samples)
+                and b["shading_rate"] == min(shading_rates))
     final = min(r["edit_seconds"] for r in rows if r["level"] == "final" and r["light_cache"]
-                and r["samples"] == max(samples))
+                and r["samples"] == best["samples"] and r["shading_rate"] == best["shading_rate"])
     ratios.update({
         "reference_seconds": reference_seconds,
         "final_refinement_speedup_over_reference": reference_seconds / final,
@@ -330,6 +333,7 @@ def run_bench(stage: str, *, resolution, samples: list[int], shading_rates: list
         "shading_samples_per_covered_pixel": best["shading_samples_per_covered_pixel"],
         "ifb_entries_per_hit": best["ifb_entries_per_hit"],
         "unique_channels_per_dynamic": best["unique_channels_per_dynamic"],
+        "ratios_from": {"samples": best["samples"], "shading_rate": best["shading_rate"]},
         "light_cache_speedup_final": _cache_speedup(rows)})
     return {"stage": os.path.abspath(stage), "reference_exr": reference_exr,
             "reference_samples": max(samples), "gl_renderer": renderer,
@@ -377,7 +381,8 @@ def format_bench(report: dict) -> str:
     drift = ratios["light_cache_drift"]
     many = ratios["many_lights"]
     lines += ["  (* on the Pareto front of edit latency against mean error)", "",
-              "  ratios:",
+              f"  ratios (the bake of S{ratios['ratios_from']['samples']} "
+              f"r{ratios['ratios_from']['shading_rate']:g}):",
               f"    final refinement vs reference render: "
               f"{ratios['final_refinement_speedup_over_reference']:.0f}x faster",
               f"    bake vs reference render:            {ratios['bake_over_reference']:.3f}",
