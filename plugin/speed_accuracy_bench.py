@@ -210,15 +210,23 @@ def bake_ratios(stats: dict) -> dict:
 
 # ------------------------------------------------------------------ pareto
 
-def pareto_front(points: list[tuple[float, float]]) -> list[bool]:
+# Errors this close (relative) are one error: the light cache and a fresh
+# evaluation differ by rounding (within 2^-12), which must not make the
+# slower of two equal images look more accurate.
+ERROR_TIE = 1e-3
+
+
+def pareto_front(points: list[tuple[float, float]], tie: float = ERROR_TIE) -> list[bool]:
     """Per (time, error) point, whether no other point is at least as good
-    on both and better on one."""
-    on_front = []
-    for i, (t, e) in enumerate(points):
-        dominated = any((t2 <= t and e2 <= e) and (t2 < t or e2 < e)
-                        for j, (t2, e2) in enumerate(points) if j != i)
-        on_front.append(not dominated)
-    return on_front
+    on both and better on one (errors within ``tie`` of each other, relative,
+    counting as equal)."""
+    def beats(a: tuple[float, float], b: tuple[float, float]) -> bool:
+        (ta, ea), (tb, eb) = a, b
+        no_worse = ta <= tb and ea <= eb * (1.0 + tie)
+        return no_worse and (ta < tb or ea < eb * (1.0 - tie))
+
+    return [not any(beats(other, point) for j, other in enumerate(points) if j != i)
+            for i, point in enumerate(points)]
 
 
 def write_plot(rows: list[dict], path: str, title: str) -> str:
@@ -254,9 +262,11 @@ def write_plot(rows: list[dict], path: str, title: str) -> str:
                       (t, e), fontsize=7, xytext=(4, 3), textcoords="offset points")
     axes.set_xscale("log")
     axes.set_yscale("log")
-    for axis in (axes.xaxis, axes.yaxis):
+    for axis, low, high in ((axes.xaxis, *axes.get_xlim()), (axes.yaxis, *axes.get_ylim())):
         axis.set_major_formatter(ticker.FormatStrFormatter("%g"))
-        axis.set_minor_formatter(ticker.FormatStrFormatter("%g"))
+        # Within a decade the minor ticks need labels; across several they crowd.
+        axis.set_minor_formatter(ticker.FormatStrFormatter("%g") if high < 10 * low
+                                 else ticker.NullFormatter())
     axes.set_xlabel("edit latency (ms)")
     axes.set_ylabel("mean abs error (% of reference max)")
     axes.set_title(title, fontsize=9)

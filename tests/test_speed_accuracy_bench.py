@@ -18,7 +18,7 @@ import pytest
 from PIL import Image
 
 from lightspeed.cli import main
-from lightspeed.speed_accuracy_bench import pareto_front
+from lightspeed.speed_accuracy_bench import ERROR_TIE, pareto_front
 
 from stage_factory import add_light, add_quad, add_top_camera, lambert_material, new_stage
 
@@ -98,16 +98,20 @@ def test_every_cell_of_the_grid_has_its_time_and_error(report):
 def test_the_pareto_front_is_the_cells_no_other_cell_beats(report):
     rows = report["rows"]
     points = [(r["edit_seconds"], r["mean_abs_error_percent"]) for r in rows]
+    tie = ERROR_TIE
     for row, (t, e) in zip(rows, points):
-        beaten = any(t2 <= t and e2 <= e and (t2 < t or e2 < e) for t2, e2 in points)
+        beaten = any(t2 <= t and e2 <= e * (1 + tie) and (t2 < t or e2 < e * (1 - tie))
+                     for t2, e2 in points)
         assert row["pareto"] == (not beaten)
     assert any(r["pareto"] for r in rows)
 
 
 def test_pareto_front_of_known_points():
-    # (1, 5) and (3, 1) trade; (2, 6) is beaten by (1, 5); (3, 1) ties with
-    # itself only.
+    # (1, 5) and (3, 1) trade; (2, 6) is beaten by (1, 5); (4, 1) by (3, 1).
     assert pareto_front([(1, 5), (2, 6), (3, 1), (4, 1)]) == [True, False, True, False]
+    # A slower point whose error is lower only by rounding is not better.
+    assert pareto_front([(1.0, 1.0), (9.0, 1.0 - 1e-7)]) == [True, False]
+    assert pareto_front([(1.0, 1.0), (9.0, 0.5)]) == [True, True]
 
 
 def test_the_times_are_labelled_with_the_machine_and_the_gl_renderer(report):
