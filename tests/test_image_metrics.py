@@ -16,6 +16,7 @@ from PIL import Image
 from lightspeed.bake.image_output import write_exr
 from lightspeed.bake.reference_render import RenderResult
 from lightspeed.cli import main
+from lightspeed.specialize.diagnostics import Diagnostics
 from lightspeed.image_metrics import (HEATMAP_FULL_SCALE_PERCENT, error_heatmap, flip_available,
                                       image_error, read_exr_rgb)
 
@@ -48,7 +49,9 @@ def write_rgb_exr(path: Path, rgb: np.ndarray) -> str:
     result = RenderResult(width=w, height=h, beauty=beauty, depth=np.ones((h, w), np.float32),
                           normal=np.zeros((h, w, 3), np.float32),
                           prim_id=np.zeros((h, w), np.uint32), lights={})
-    write_exr(result, str(path))
+    # NaN test images are written on purpose: the writer's report goes to a
+    # Diagnostics of its own instead of a Python warning.
+    write_exr(result, str(path), diagnostics=Diagnostics())
     return str(path)
 
 
