@@ -251,6 +251,41 @@ def test_an_exposure_whose_radiance_overflows_float32_is_refused(top):
     np.testing.assert_array_equal(top.session.render_level("final"), before)
 
 
+@pytest.mark.parametrize("exposure", [-30.0, 30.0])
+def test_a_camera_exposure_of_30_stops_scales_preview_and_reference_alike(tmp_path, exposure):
+    """The camera's exposure is the image's scale, 2^e at the default ISO,
+    time and f-stop (DESIGN.md 4): through sync, bake and the resolve's
+    float32 multiply, +-30 stops scale the preview as they scale the
+    reference, and nothing overflows or flushes to zero."""
+    from pxr import UsdGeom
+
+    images = {}
+    for stops in (0.0, exposure):
+        folder = tmp_path / f"e{stops:+g}"
+        folder.mkdir()
+        path = folder / "exposed.usda"
+        stage = new_stage(path)
+        camera = add_top_camera(stage, VIEW, RES)
+        UsdGeom.Camera(camera).CreateExposureAttr(stops)
+        add_quad(stage, "/World/Ground", 50.0, material=preview_material(
+            stage, "/World/Looks/Glossy", diffuseColor=(0.5, 0.5, 0.5), roughness=0.4))
+        add_light(stage, "sphere", BULB, (-0.4, 0.6, 1.2), radius=0.2, intensity=3.0)
+        stage.GetRootLayer().Save()
+        scene = sync_stage(str(path), motion_samples=S * S)
+        assert scene.camera.exposure_scale == 2.0 ** stops
+        bake, _ = bake_shot(scene, BakeSettings(samples=S, shading_rate=1.0 / S,
+                                                pixel_filter=FILTER, light_samples=LIGHT_SAMPLES))
+        with PreviewSession(scene, bake, shadows=False) as session:
+            preview = session.render_level("final")[..., :3].astype(np.float64)
+            assert not session.diagnostics.by_category("non-finite")
+        reference = render_reference(scene, REFERENCE).beauty[..., :3].astype(np.float64)
+        np.testing.assert_allclose(preview, reference, rtol=RTOL,
+                                   atol=1e-6 * np.abs(reference).max())
+        images[stops] = preview
+    assert images[0.0].max() > 0
+    np.testing.assert_allclose(images[exposure], images[0.0] * 2.0 ** exposure, rtol=1e-6)
+
+
 # ---------------------------------------------------------------------------
 # colour temperature
 
