@@ -196,17 +196,18 @@ def level_brightness(session) -> dict:
 
 # ------------------------------------------------------------ many lights
 
-def light_copies(session, total: int) -> list:
-    """Copies of the session's local lights, cycling through them, until
-    the session would hold ``total`` lights: each moved by a small seeded
-    offset and dimmed to ``intensity * 8 / total``."""
+def light_copies(session, total: int, types: tuple[str, ...] | None = LOCAL_LIGHT_TYPES) -> list:
+    """Copies of the session's lights of ``types`` (None: every type),
+    cycling through them, until the session would hold ``total`` lights:
+    each moved by a small seeded offset and dimmed to
+    ``intensity * 8 / total``."""
     present = sorted(session.scene_lights.values(), key=lambda entry: entry[0])
-    sources = [light for _, light in present if light.type in LOCAL_LIGHT_TYPES]
+    sources = [light for _, light in present if types is None or light.type in types]
     count = total - len(present)
     if count <= 0:
         return []
     if not sources:
-        raise LightspeedError("the stage has no sphere, rect, disk or cylinder light to copy")
+        raise LightspeedError(f"the stage has no {', '.join(types or ())} light to copy")
     offsets = np.random.default_rng(COPY_SEED).uniform(-COPY_OFFSET, COPY_OFFSET, (count, 3))
     next_id = max(light.light_id for _, light in present) + 1
     copies = []

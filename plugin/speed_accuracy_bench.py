@@ -155,13 +155,14 @@ def level_errors(session, reference: np.ndarray, cached: bool) -> dict[str, dict
 
 def many_lights_ratio(session, light_path: str, total: int, edits: int) -> dict:
     """The final level's edit latency with ``total`` lights against with the
-    edited light alone (the others removed, then copies added)."""
+    edited light alone (the others removed, then copies of it added, of
+    whatever type it is)."""
     from lightspeed.preview_benchmark import light_copies
 
     for path in [p for p in session.scene_lights if p != light_path]:
         session.remove_light(path)
     one = cached_edit_seconds(session, light_path, edits)["final"]
-    for light in light_copies(session, total):
+    for light in light_copies(session, total, types=None):
         session.add_light(light)
     many = cached_edit_seconds(session, light_path, edits)["final"]
     return {"lights": len(session.scene_lights), "one_light_final_seconds": one,

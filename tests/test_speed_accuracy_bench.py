@@ -145,3 +145,22 @@ def test_a_missing_stage_is_named(tmp_path, capsys):
     missing = tmp_path / "nope.usda"
     assert main(["bench", str(missing), "--out", str(tmp_path), "--json"]) == 1
     assert str(missing) in capsys.readouterr().err
+
+
+def test_a_stage_lit_by_a_distant_light_alone_reports_its_ratios_too(tmp_path, capsys):
+    """The N-lights ratio copies the edited light whatever its type."""
+    path = tmp_path / "sun.usda"
+    stage = new_stage(path)
+    add_top_camera(stage, 4.0, RESOLUTION)
+    add_quad(stage, "/World/Ground", 3.0, material=lambert_material(stage, "/World/Looks/G"))
+    add_light(stage, "distant", "/World/Lights/Sun", rotate_xyz=(20.0, 0.0, 0.0),
+              intensity=2.0)
+    stage.GetRootLayer().Save()
+    argv = ["bench", str(path), "--out", str(tmp_path / "out"), "--samples", "1",
+            "--shading-rate", "1", "--shadow-map", "32", "--edits", "1", "--lights", "2",
+            "--drift-edits", "2", "--json"]
+    assert main(argv) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["ratios"]["many_lights"]["lights"] == 2
+    for name in PROMISED_RATIOS:
+        assert math.isfinite(report["ratios"][name]) and report["ratios"][name] > 0, name
