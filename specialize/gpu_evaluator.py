@@ -30,7 +30,8 @@ __all__ = ["ChannelTextures", "CompiledShader", "GlslCompileError", "GpuEvaluato
            "MAX_TEXTURE_WIDTH"]
 
 MAX_TEXTURE_WIDTH = 4096
-# Lowered uniform sets kept (a session's lights x materials, with room to spare).
+# Lowered uniform sets a shader keeps (a session's lights x its material's
+# parameter states, with room to spare).
 UNIFORM_MEMO_SIZE = 4096
 
 
@@ -61,6 +62,10 @@ class CompiledShader:
     compile_seconds: float  # GLSL compile + link + the driver's first-draw JIT
     link_seconds: float = 0.0  # GLSL compile + link alone
     resource_textures: dict[str, Any] = field(default_factory=dict)
+    # Its uniform writes by the key of the inputs they were lowered from
+    # (`GpuEvaluator.bind`'s ``uniform_key``): a light's state is lowered to
+    # uniforms once, not on every pass that draws it.
+    uniform_writes: dict[Hashable, list[tuple[str, bool, Any]]] = field(default_factory=dict)
 
     def release(self) -> None:
         for tex in self.resource_textures.values():
@@ -108,17 +113,6 @@ def _uniform_value(name: str, t, value: Any) -> Any:
     return float(flat[0]) if t.width == 1 else flat
 
 
-def _link_key(light_link: np.ndarray | None, uniform_key: Hashable | None) -> Hashable | None:
-    """What names a light-link table's content: the table itself when small
-    (lights linked alike share it), else the caller's key (None: unknown)."""
-    if light_link is None:
-        return "unlinked"
-    table = np.asarray(light_link, bool)
-    if table.size <= 65536:
-        return table.tobytes()
-    return None if uniform_key is None else ("link", uniform_key)
-
-
 class GpuEvaluator:
     """Compiles and runs dynamic shaders on one moderngl context.
 
@@ -139,11 +133,8 @@ class GpuEvaluator:
         self.max_width = int(max_width)
         self._targets: dict[tuple[int, int], tuple[Any, Any]] = {}
         self._link_textures: dict[tuple[int, int], Any] = {}
-        # What each link texture holds, by the key its writer gave.
-        self._link_contents: dict[tuple[int, int], Hashable] = {}
-        # Uniform values by (shader, key of its inputs): a light's state is
-        # lowered to uniforms once, not on every pass that draws it.
-        self._uniform_memo: dict[tuple[int, Hashable], tuple[CompiledShader, list]] = {}
+        # What each link texture holds: lights linked alike share an upload.
+        self._link_contents: dict[tuple[int, int], bytes] = {}
         self.last_timings: dict[str, float] = {}
         self.next_texture_unit = 0
 
@@ -243,8 +234,7 @@ class GpuEvaluator:
         return ChannelTextures(count, width, height, textures["f4"], textures["u4"],
                                time.perf_counter() - start)
 
-    def _light_link_texture(self, link: np.ndarray,
-                            content_key: Hashable | None = None) -> tuple[Any, int]:
+    def _light_link_texture(self, link: np.ndarray) -> tuple[Any, int]:
         link = np.asarray(link).reshape(-1).astype(bool)
         width, height = _grid(max(1, link.size), self.max_width)
         key = (width, height)
@@ -252,12 +242,12 @@ class GpuEvaluator:
         if tex is None:
             tex = self._link_textures[key] = self.ctx.texture((width, height), 1, dtype="u1")
             tex.filter = (self._moderngl.NEAREST, self._moderngl.NEAREST)
-        elif content_key is not None and self._link_contents.get(key) == content_key:
-            return tex, width
         data = np.zeros(width * height, np.uint8)
         data[:link.size] = link
-        tex.write(data.tobytes())
-        self._link_contents[key] = content_key
+        content = data.tobytes()
+        if self._link_contents.get(key) != content:  # unchanged: no upload
+            tex.write(content)
+            self._link_contents[key] = content
         return tex, width
 
     def _target(self, width: int, height: int) -> tuple[Any, Any]:
@@ -329,9 +319,9 @@ class GpuEvaluator:
         ``channels`` (see `shade`); the caller draws into its own target.
         Returns the temporary textures to release after the draw;
         ``next_texture_unit`` is the first unit left free.  ``uniform_key``,
-        when given, names the values of ``params``, ``light_bindings`` and
-        ``light_link`` (e.g. their content hashes): the uniforms they lower
-        to are then computed once per key and shader, and reused."""
+        when given, names the values of ``params`` and ``light_bindings``
+        (e.g. their content hashes): the uniforms they lower to are then
+        computed once per key and shader, and reused."""
         shader, program = compiled.shader, compiled.program
 
         def set_uniform(name: str, value: Any) -> None:
@@ -341,16 +331,14 @@ class GpuEvaluator:
         set_uniform("u_count", int(channels.count))
         set_uniform("u_width", int(channels.width))
         set_uniform("u_light_index", int(light_index))
-        memo = None if uniform_key is None else (id(compiled), uniform_key)
-        # The entry holds the shader itself, so its id is not reused while kept.
-        held = self._uniform_memo.get(memo) if memo is not None else None
-        writes = held[1] if held is not None and held[0] is compiled else None
+        kept = compiled.uniform_writes
+        writes = kept.get(uniform_key) if uniform_key is not None else None
         if writes is None:
             writes = self._uniform_writes(compiled, params or {}, light_bindings or {})
-            if memo is not None:
-                if len(self._uniform_memo) >= UNIFORM_MEMO_SIZE:
-                    self._uniform_memo.clear()
-                self._uniform_memo[memo] = (compiled, writes)
+            if uniform_key is not None:
+                if len(kept) >= UNIFORM_MEMO_SIZE:
+                    kept.clear()
+                kept[uniform_key] = writes
         for name, raw, value in writes:
             if raw:
                 program[name].write(value)
@@ -363,8 +351,7 @@ class GpuEvaluator:
                 # Absent links: every prim is lit (a one-texel table keeps the
                 # usampler complete).
                 tex, link_width = self._light_link_texture(
-                    np.zeros(1, bool) if light_link is None else light_link,
-                    _link_key(light_link, uniform_key))
+                    np.zeros(1, bool) if light_link is None else light_link)
                 set_uniform("u_use_light_link", light_link is not None)
                 set_uniform("u_light_link_width", link_width)
             else:
@@ -410,18 +397,6 @@ class GpuEvaluator:
                 add(fold.glsl_name, fold.type,
                     evaluate_folded(fold.expr, bound[fold.role], memos[fold.role]))
         return writes
-
-    @staticmethod
-    def _set(program: Any, name: str, t, value: Any) -> None:
-        if name not in program:  # the GLSL compiler drops unused uniforms
-            return
-        value = _uniform_value(name, t, value)
-        if t.width == 16:
-            program[name].write(np.asarray(value, np.float32).tobytes())
-        elif isinstance(value, np.ndarray):
-            program[name].value = tuple(float(v) for v in value)
-        else:
-            program[name].value = value
 
     def _sampler_texture(self, compiled: CompiledShader, channels: ChannelTextures,
                          spec: SamplerSpec, resources: Mapping[str, np.ndarray] | None,
