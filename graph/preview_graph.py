@@ -37,8 +37,8 @@ from lightspeed.specialize.gpu_evaluator import ChannelTextures, GpuEvaluator
 
 from .display_transform import DisplayTransform
 from .gl_context import headless_context, renderer_name
-from .nodes import MAX_SUM_SOURCES, RADIANCE_WIDTH, ResolveNode, ShadeNode, SumNode, compile_sample_list, \
-    data_texture, pot_rows
+from .nodes import MAX_SUM_SOURCES, RADIANCE_WIDTH, ResolveNode, ShadeNode, SumNode, \
+    compile_sample_list, data_texture, pot_rows
 from .preview_inputs import IndirectFramebufferData, PreviewLight, ShadingBlock, ShadowCasters, \
     shader_digest
 from .shadow_maps import ShadowMap, ShadowMapNode
@@ -167,6 +167,17 @@ class LevelCache:
         excess = self._read(self.drift) - DRIFT_RELATIVE * magnitude
         peak = float(magnitude.max()) if magnitude.size else 0.0
         return (float(excess.max()) if excess.size else 0.0), DRIFT_ABSOLUTE * peak
+
+    def over_drift_bound(self, subtracted: bool) -> bool:
+        """Whether the base must be rebuilt: checked (read back) after a
+        subtraction - only subtraction shrinks a texel below its bound - and
+        after `DRIFT_CHECK_ADDS` adds, each of which grows it by an ulp."""
+        if not subtracted and self.adds_unchecked < DRIFT_CHECK_ADDS:
+            return False
+        self.drift_checks += 1
+        self.adds_unchecked = 0
+        excess, allowed = self.drift_state()
+        return excess > allowed
 
     def _target(self) -> tuple[Any, Any]:
         tex = self.ctx.texture(self.size, 4, dtype="f4")
@@ -559,12 +570,8 @@ class PreviewGraph:
                 cache.material_hashes[i] = hashes[i]
             subtractions = cache.subtractions
             self._refresh_lights(name, lv)
-            if cache.subtractions > subtractions or cache.adds_unchecked >= DRIFT_CHECK_ADDS:
-                cache.drift_checks += 1
-                cache.adds_unchecked = 0
-                excess, allowed = cache.drift_state()
-                if excess > allowed:
-                    self._rebuild_base(name, lv, hashes)
+            if cache.over_drift_bound(subtracted=cache.subtractions > subtractions):
+                self._rebuild_base(name, lv, hashes)
         self.sum_node.run_total([cache.base] + [e.texture for e in cache.active.values()],
                                 cache.total_fbo)
 
