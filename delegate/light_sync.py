@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom, UsdLux
@@ -20,7 +19,7 @@ from pxr import Sdf, Usd, UsdGeom, UsdLux
 from lightspeed.bake.scene import Light
 from lightspeed.specialize.diagnostics import Diagnostics, InputError
 
-from .input_checks import non_finite_transform_error
+from .input_checks import check_finite_value, non_finite_transform_error
 from .material_sync import plain_value
 from .mesh_topology import read_only
 
@@ -99,7 +98,7 @@ def sync_light(
         value = plain_value(attr.Get(time), attr_path, diagnostics)
         if value is None and attr.GetTypeName() == Sdf.ValueTypeNames.Asset:
             value = ""  # an asset input without a file, as a resolved path
-        check_light_value(value, attr_path)
+        check_finite_value(value, key, attr_path)
         params[key] = value
         param_paths[key] = attr_path
     validate_light(kind, params, param_paths, diagnostics)
@@ -130,14 +129,6 @@ def _world(prim: Usd.Prim, frame: float) -> np.ndarray:
     if not np.all(np.isfinite(world)):
         raise non_finite_transform_error(prim, [frame], "light transform")
     return world
-
-
-def check_light_value(value: Any, where: str) -> None:
-    if isinstance(value, bool) or value is None or isinstance(value, str):
-        return
-    array = np.asarray(value)
-    if array.dtype.kind == "f" and not np.all(np.isfinite(array)):
-        raise InputError(f"value {value!r} is not finite", where=where)
 
 
 def validate_light(kind: str, params: dict, paths: dict[str, str], diagnostics: Diagnostics) -> None:

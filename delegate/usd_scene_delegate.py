@@ -36,8 +36,8 @@ from lightspeed.bake.scene import Camera, Light, Material, Mesh, Scene
 from lightspeed.specialize.diagnostics import Diagnostics, InputError
 
 from .change_tracking import ChangeTracker, DirtyBits
-from .light_sync import LIGHT_SCHEMAS, NON_INPUT_PARAMS, check_light_value, sync_light, \
-    validate_light
+from .input_checks import check_finite_value
+from .light_sync import LIGHT_SCHEMAS, NON_INPUT_PARAMS, sync_light, validate_light
 from .material_sync import plain_value
 from .scene_delegate import CAMERA, DOME_POLE_AXIS, LIGHT_LINK, MATERIAL, MESH, \
     PRIM_TYPE_OF_LIGHT, SHADOW_API, SHADOW_LINK, SHAPING_API, SceneDelegate, SceneInfo
@@ -257,7 +257,7 @@ class UsdSceneDelegate(SceneDelegate):
             value = plain_value(attr.Get(time), str(attr.GetPath()), self.diagnostics)
             if value is None and attr.GetTypeName() == Sdf.ValueTypeNames.Asset:
                 value = ""  # as sync_light: an asset input without a file
-            check_light_value(value, str(attr.GetPath()))
+            check_finite_value(value, key, str(attr.GetPath()))
             params[key], paths[key] = value, str(attr.GetPath())
         validate_light(light.type, params, paths, self.diagnostics)
         return replace(light, params=params, param_paths=paths)
