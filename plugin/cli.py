@@ -347,17 +347,38 @@ def _sync_shot(stage_path: str, args, diagnostics: Diagnostics, progress: Progre
     return scene
 
 
+def reference_settings(args, shadows: bool):
+    """The reference render's settings from the sampling options (render,
+    the benchmarks): with the bake's, equal options mean equal samples."""
+    from lightspeed.bake.pixel_filter import PixelFilter
+    from lightspeed.bake.reference_render import ReferenceSettings
+
+    return ReferenceSettings(resolution=args.res, samples=args.samples, seed=args.seed,
+                             light_samples=args.light_samples,
+                             pixel_filter=PixelFilter(args.filter, args.filter_width),
+                             shadows=shadows)
+
+
+def bake_settings(args, editable: Sequence[str] | None = None):
+    """A bake's settings from the sampling options and ``--shading-rate``
+    (bake, preview, the benchmarks); ``editable`` defaults to ``--edit``."""
+    from lightspeed.bake.pixel_filter import PixelFilter
+    from lightspeed.bake.shot_bake import BakeSettings
+
+    return BakeSettings(resolution=args.res, samples=args.samples, seed=args.seed,
+                        light_samples=args.light_samples,
+                        pixel_filter=PixelFilter(args.filter, args.filter_width),
+                        shading_rate=args.shading_rate,
+                        editable=tuple(editable if editable is not None else args.edit))
+
+
 def _render_stage(stage_path: str, args, diagnostics: Diagnostics, progress: Progress,
                   exr_path: str, png_path: str) -> dict:
     from lightspeed.bake.image_output import write_display_png, write_exr
-    from lightspeed.bake.pixel_filter import PixelFilter
-    from lightspeed.bake.reference_render import ReferenceSettings, render_reference
+    from lightspeed.bake.reference_render import render_reference
 
     scene = _sync_shot(stage_path, args, diagnostics, progress)
-    settings = ReferenceSettings(resolution=args.res, samples=args.samples, seed=args.seed,
-                                 light_samples=args.light_samples,
-                                 pixel_filter=PixelFilter(args.filter, args.filter_width),
-                                 shadows=not args.no_shadows)
+    settings = reference_settings(args, shadows=not args.no_shadows)
     result = render_reference(scene, settings, diagnostics, progress)
     progress("writing", 0.0)
     metadata = {"stage": os.path.abspath(stage_path), "camera": scene.camera.path,
@@ -480,15 +501,10 @@ def cmd_bake(args, diagnostics: Diagnostics, progress: Progress) -> dict:
     from lightspeed.bake.bake_assets import bake_layer_path, bake_status, write_bake
     from lightspeed.bake.bake_pipeline import bake_name, bake_shot
     from lightspeed.bake.input_hashes import scene_input_hashes
-    from lightspeed.bake.pixel_filter import PixelFilter
-    from lightspeed.bake.shot_bake import BakeSettings
 
     layer = args.out or bake_layer_path(args.stage)
     scene = _sync_shot(args.stage, args, diagnostics, progress)
-    settings = BakeSettings(resolution=args.res, samples=args.samples, seed=args.seed,
-                            light_samples=args.light_samples,
-                            pixel_filter=PixelFilter(args.filter, args.filter_width),
-                            shading_rate=args.shading_rate, editable=tuple(args.edit))
+    settings = bake_settings(args)
     resolution = args.res or scene.render_settings.resolution
     name = bake_name(scene.camera.path, settings, resolution)
     hashes = scene_input_hashes(scene, settings, settings.editable)

@@ -272,15 +272,11 @@ def reference_seconds(scene, args: argparse.Namespace, diagnostics: Diagnostics,
                       progress: Callable) -> float:
     """Wall seconds of ``lightspeed render``'s reference render of the shot
     with the same sampling (images discarded)."""
-    from lightspeed.bake.pixel_filter import PixelFilter
-    from lightspeed.bake.reference_render import ReferenceSettings, render_reference
+    from lightspeed.bake.reference_render import render_reference
+    from lightspeed.cli import reference_settings
 
-    settings = ReferenceSettings(resolution=args.res, samples=args.samples, seed=args.seed,
-                                 light_samples=args.light_samples,
-                                 pixel_filter=PixelFilter(args.filter, args.filter_width),
-                                 shadows=True)
     clock = time.perf_counter()
-    render_reference(scene, settings, diagnostics, progress)
+    render_reference(scene, reference_settings(args, shadows=True), diagnostics, progress)
     return time.perf_counter() - clock
 
 

@@ -53,17 +53,12 @@ def open_preview(args, diagnostics: Diagnostics, progress: Callable,
         write_bake
     from lightspeed.bake.bake_pipeline import bake_name, bake_shot
     from lightspeed.bake.input_hashes import scene_input_hashes
-    from lightspeed.bake.pixel_filter import PixelFilter
-    from lightspeed.bake.shot_bake import BakeSettings
+    from lightspeed.cli import bake_settings
     from lightspeed.delegate.preview_session import PreviewSession
 
     layer = getattr(args, "layer", None) or bake_layer_path(args.stage)
     scene = sync(args.stage, args, diagnostics, progress)
-    settings = BakeSettings(resolution=args.res, samples=args.samples, seed=args.seed,
-                            light_samples=args.light_samples,
-                            pixel_filter=PixelFilter(args.filter, args.filter_width),
-                            shading_rate=args.shading_rate,
-                            editable=tuple(editable if editable is not None else args.edit))
+    settings = bake_settings(args, editable)
     resolution = args.res or scene.render_settings.resolution
     name = bake_name(scene.camera.path, settings, resolution)
     hashes = scene_input_hashes(scene, settings, settings.editable)

@@ -66,38 +66,19 @@ def _shot_args(stage: str, resolution: tuple[int, int] | None, samples: int,
     return build_parser().parse_args(argv)
 
 
-def _sync(stage: str, args: argparse.Namespace, diagnostics: Diagnostics, progress: Callable):
-    from lightspeed.cli import _sync_shot
-
-    return _sync_shot(stage, args, diagnostics, progress)
-
-
-def _bake_settings(args: argparse.Namespace):
-    from lightspeed.bake.pixel_filter import PixelFilter
-    from lightspeed.bake.shot_bake import BakeSettings
-
-    return BakeSettings(resolution=args.res, samples=args.samples, seed=args.seed,
-                        light_samples=args.light_samples,
-                        pixel_filter=PixelFilter(args.filter, args.filter_width),
-                        shading_rate=args.shading_rate)
-
-
 def reference_render(stage: str, resolution, samples: int, out_dir: str,
                      diagnostics: Diagnostics, progress: Callable) -> tuple[np.ndarray, float, str]:
     """(beauty RGB, wall seconds, EXR path): the final-frame render with
     ray-traced shadows, written to ``out_dir`` for `lightspeed compare`."""
     from lightspeed.bake.image_output import write_exr
-    from lightspeed.bake.pixel_filter import PixelFilter
-    from lightspeed.bake.reference_render import ReferenceSettings, render_reference
+    from lightspeed.bake.reference_render import render_reference
+    from lightspeed.cli import _sync_shot, reference_settings
 
     args = _shot_args(stage, resolution, samples)
-    scene = _sync(stage, args, diagnostics, progress)
-    settings = ReferenceSettings(resolution=args.res, samples=samples, seed=args.seed,
-                                 light_samples=args.light_samples,
-                                 pixel_filter=PixelFilter(args.filter, args.filter_width),
-                                 shadows=True)
+    scene = _sync_shot(stage, args, diagnostics, progress)
     clock = time.perf_counter()
-    result = render_reference(scene, settings, diagnostics, progress)
+    result = render_reference(scene, reference_settings(args, shadows=True), diagnostics,
+                              progress)
     seconds = time.perf_counter() - clock
     path = os.path.join(out_dir, f"reference_s{samples}.exr")
     write_exr(result, path, {"stage": os.path.abspath(stage), "samples": samples}, diagnostics)
@@ -288,6 +269,7 @@ def run_bench(stage: str, *, resolution, samples: list[int], shading_rates: list
     """Every measurement of the module docstring: the report as a dict."""
     from lightspeed.bake.bake_pipeline import bake_shot
     from lightspeed.bake.scene_requirements import scene_requirements
+    from lightspeed.cli import _sync_shot, bake_settings
     from lightspeed.delegate.preview_session import PreviewSession
 
     reference, reference_seconds, reference_exr = reference_render(
@@ -300,9 +282,9 @@ def run_bench(stage: str, *, resolution, samples: list[int], shading_rates: list
     for n, (s, rate) in enumerate((s, r) for s in samples for r in shading_rates):
         progress(f"S{s} r{rate:g}", n / cells)
         args = _shot_args(stage, resolution, s, rate)
-        scene = _sync(stage, args, diagnostics, progress)
+        scene = _sync_shot(stage, args, diagnostics, progress)
         clock = time.perf_counter()
-        bake, _ = bake_shot(scene, _bake_settings(args), diagnostics)
+        bake, _ = bake_shot(scene, bake_settings(args), diagnostics)
         bake_seconds = time.perf_counter() - clock
         entry = {"samples": s, "shading_rate": rate, "bake_seconds": bake_seconds,
                  **bake_ratios(bake.stats), "requirements": scene_requirements(bake)}
