@@ -66,6 +66,22 @@ class RenderResult:
     stats: dict = field(default_factory=dict)
 
 
+def zero_non_finite(image: np.ndarray) -> tuple[np.ndarray, int, tuple[int, int] | None]:
+    """(``image`` with every NaN/Inf value set to 0 - in place where it is
+    writeable -, how many pixels held one, the first of them (x, y) in
+    scanline order or None): what a renderer does to an image before it
+    hands it out, and reports."""
+    bad = ~np.isfinite(image)
+    if not bad.any():
+        return image, 0, None
+    pixels = bad.reshape(image.shape[0], image.shape[1], -1).any(axis=-1)
+    row, col = (int(v) for v in np.argwhere(pixels)[0])
+    if not image.flags.writeable:
+        image = image.copy()
+    image[bad] = 0.0
+    return image, int(pixels.sum()), (col, row)
+
+
 def render_reference(scene: Scene, settings: ReferenceSettings = ReferenceSettings(),
                      diagnostics: Diagnostics | None = None,
                      progress: Callable[[str, float], None] | None = None) -> RenderResult:
@@ -120,12 +136,10 @@ def render_reference(scene: Scene, settings: ReferenceSettings = ReferenceSettin
     for name, image in [("beauty", beauty), *light_images.items()]:
         # The interpreter already zeroes and reports non-finite shading; this
         # guards the last steps so no NaN/Inf ever reaches a pixel unreported.
-        non_finite = ~np.isfinite(image)
-        if non_finite.any():
+        _, count, _ = zero_non_finite(image)  # in place
+        if count:
             diagnostics.warn("non-finite", scene.stage_path,
-                             f"{int(non_finite.any(axis=-1).sum())} pixels of {name} were "
-                             "NaN/Inf; set to 0")
-            image[non_finite] = 0.0
+                             f"{count} pixels of {name} were NaN/Inf; set to 0")
     stats = {
         "width": width, "height": height, "samples_per_pixel": samples.spp,
         "visibility_samples": samples.count, "hits": hits.count,

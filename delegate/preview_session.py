@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from lightspeed.bake.deep_framebuffer import BACKGROUND
+from lightspeed.bake.reference_render import zero_non_finite
 from lightspeed.bake.scene import Light, Scene
 from lightspeed.bake.shot_bake import ShotBake
 from lightspeed.bake.shot_setup import lower_scene_materials, render_space_light
@@ -328,18 +329,12 @@ class PreviewSession:
         cached copy is the one corrected), reported once per distinct
         occurrence as a ``non-finite`` warning at the stage naming the bake,
         ``what`` was rendered, the pixel count and the first pixel."""
-        bad = ~np.isfinite(image)
-        if not bad.any():
-            return image
-        pixels = bad.reshape(image.shape[0], image.shape[1], -1).any(axis=-1)
-        row, col = (int(v) for v in np.argwhere(pixels)[0])
-        self.diagnostics.warn(
-            "non-finite", self.bake.stage_path,
-            f"preview of bake {self.bake.name} ({what}): {int(pixels.sum())} pixels were NaN/Inf "
-            f"(the first at x={col}, y={row}); set to 0")
-        if not image.flags.writeable:
-            image = image.copy()
-        image[bad] = 0.0
+        image, count, first = zero_non_finite(image)
+        if count:
+            self.diagnostics.warn(
+                "non-finite", self.bake.stage_path,
+                f"preview of bake {self.bake.name} ({what}): {count} pixels were NaN/Inf "
+                f"(the first at x={first[0]}, y={first[1]}); set to 0")
         return image
 
     def update_light(self, light: Light) -> None:
