@@ -45,7 +45,8 @@ from .shot_bake import BakeSettings
 
 # Bump whenever the on-disk bake (bake_assets.py) or what the bake computes
 # changes meaning: every older bake then reports "format" as changed.
-BAKE_FORMAT_VERSION = 3  # 2: GLSL with the sample-list mode; 3: only needed shadow code
+BAKE_FORMAT_VERSION = 4  # 2: GLSL with the sample-list mode; 3: only needed shadow code;
+# 4: light samples seeded by the light's path
 FORMAT_TOKEN = f"lightspeed-bake/{BAKE_FORMAT_VERSION}"
 
 HASH_CHARS = 20  # 80 bits: collisions are not a practical concern

@@ -25,7 +25,11 @@ disk by area, cylinders equiangularly along their axis (uniformly around it),
 distant lights over their angular cone, the dome by its texture's importance
 (or cosine-weighted about the normal when untextured).
 Samples are stratified per shading point (`sample_2d`), seeded by the
-point's ``seed`` and the light's index, so results are reproducible.
+point's ``seed`` and the light's ``sample_seed`` - a hash of the light's
+prim path (`light_sample_seed`), never its position in the stage's light
+list: a light's samples are the same whichever lights are added or removed
+before it, so an edited preview and a fresh render of the edited stage draw
+the same samples.
 
 Edge choices the schema leaves open, made here: ``treatAsPoint`` keeps the
 sphere's power (radiant intensity ``Le pi r^2``) at a point; ``treatAsLine``
@@ -50,6 +54,7 @@ from __future__ import annotations
 
 import math
 import re
+import zlib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -57,7 +62,7 @@ import numpy as np
 
 from . import ir
 from .diagnostics import Diagnostics, InputError
-from .ir import BOOL, COLOR, FLOAT, MATRIX, STRING, Expr
+from .ir import BOOL, COLOR, FLOAT, INT, MATRIX, STRING, Expr
 from .ir_builder import (ProgramBuilder, call, color, dot, mix, normalize, saturate, select,
                          smoothstep, sqrt, vector, vmax, vmin)
 
@@ -88,6 +93,15 @@ IGNORED_SHADOW_INPUTS = {"shadow:distance": -1.0, "shadow:falloff": -1.0,
                          "shadow:falloffGamma": 1.0}
 
 TRANSFORM_PARAMS = ("light_to_world", "world_to_light")
+# The light's sampling seed: a uniform with no USD attribute behind it.
+SAMPLE_SEED = "sample_seed"
+
+
+def light_sample_seed(path: str) -> int:
+    """The seed of a light's samples: CRC-32 of its prim path, in a
+    non-negative int32 (a GLSL ``int`` uniform).  Derived from what names
+    the light, not from its index, so it survives any edit of other lights."""
+    return zlib.crc32(path.encode("utf-8")) & 0x7FFFFFFF
 
 
 @dataclass
@@ -141,6 +155,7 @@ def lower_light(light: Any, samples: int = 4, diagnostics: Diagnostics | None = 
     matrix = np.asarray(light.transform, dtype=np.float64).reshape(4, 4)
     bindings["light_to_world"] = matrix.reshape(16).astype(np.float32)
     bindings["world_to_light"] = _inverse_transform(light, matrix).reshape(16).astype(np.float32)
+    bindings[SAMPLE_SEED] = light_sample_seed(light.path)
 
     point_like = ((light.type == "sphere" and bool(light.params.get("treatAsPoint", False)))
                   or (light.type == "cylinder" and bool(light.params.get("treatAsLine", False))))
@@ -151,6 +166,7 @@ def lower_light(light: Any, samples: int = 4, diagnostics: Diagnostics | None = 
     params = {name: b.param(uniform_name(name), t, bindings[uniform_name(name)],
                             light.param_paths.get(name, f"{light.path}.inputs:{name}"))
               for name, (t, _) in declared.items()}
+    params[SAMPLE_SEED] = b.param(SAMPLE_SEED, INT, bindings[SAMPLE_SEED])
     to_world = b.param("light_to_world", MATRIX, bindings["light_to_world"], f"{light.path}.xformOp")
     to_light = b.param("world_to_light", MATRIX, bindings["world_to_light"], f"{light.path}.xformOp")
     frame = _LightFrame(to_world, to_light)
@@ -286,11 +302,10 @@ def _shaping(p: dict[str, Expr], frame: _LightFrame, emission: Expr) -> Expr:
     return factor * (cone * ies)
 
 
-def _sample(b: ProgramBuilder) -> Expr:
+def _sample(b: ProgramBuilder, p: dict[str, Expr]) -> Expr:
     """Stratified u in [0,1)^2 for this point, sample index and light."""
-    salt = b.global_("light_index") * 7919.0 + 17.0
     return call("sample_2d", b.global_("seed"), b.global_("light_sample"),
-                b.global_("light_sample_count"), call("to_int", salt))
+                b.global_("light_sample_count"), p[SAMPLE_SEED])
 
 
 def _basis(w: Expr) -> tuple[Expr, Expr]:
@@ -382,7 +397,7 @@ def _sphere(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool) -
     cos_max = b.var("cos_max", sqrt(1.0 - sin2.ref()))
     omc = b.var("one_minus_cos", sin2.ref() / (1.0 + cos_max.ref()))
     w = to_center.ref() / dist
-    direction = b.var("direction", _cone_direction(w, omc.ref(), _sample(b)))
+    direction = b.var("direction", _cone_direction(w, omc.ref(), _sample(b, p)))
     # Where the sampled ray meets the sphere: the shadow target.
     along = dot(direction.ref(), to_center.ref())
     disc = vmax(radius.ref() * radius.ref() - (dist2.ref() - along * along), 0.0)
@@ -399,7 +414,7 @@ def _sphere(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool) -
 
 
 def _rect(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool) -> None:
-    u = b.var("u", _sample(b))
+    u = b.var("u", _sample(b, p))
     width, height = p["width"], p["height"]
     sample_point = frame.point((u[0] - 0.5) * width, (u[1] - 0.5) * height, 0.0)
     area = call("length", call("cross", frame.direction(width, 0.0, 0.0),
@@ -417,7 +432,7 @@ def _rect(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool) -> 
 
 
 def _disk(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool) -> None:
-    u = _sample(b)
+    u = _sample(b, p)
     # Shirley-Chiu concentric mapping keeps the strata compact on the disk.
     a = b.var("a", 2.0 * u[0] - 1.0)
     c = b.var("c", 2.0 * u[1] - 1.0)
@@ -466,7 +481,7 @@ def _equiangular_along_axis(b: ProgramBuilder, frame: _LightFrame, length, radiu
 
 
 def _cylinder(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool) -> None:
-    u = b.var("u", _sample(b))
+    u = b.var("u", _sample(b, p))
     length, radius = p["length"], p["radius"]
     along, density, per_length = _equiangular_along_axis(b, frame, length, radius, u[0])
     sx, sy, sz = frame.scale(0), frame.scale(1), frame.scale(2)
@@ -518,13 +533,13 @@ def _distant(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool) 
     direction = b.var("direction", towards.ref())
     cl = b.var("cl", le / count)  # angle 0: irradiance Le along the axis
     with b.if_(theta_max.ref() > 0.0):
-        b.set(direction, _cone_direction(towards.ref(), omc, _sample(b)))
+        b.set(direction, _cone_direction(towards.ref(), omc, _sample(b, p)))
         b.set(cl, le * (_sized(p, TWO_PI * omc, per_size) / count))
     _finish(b, p, direction.ref(), cl.ref(), None)
 
 
 def _dome(b: ProgramBuilder, p, frame: _LightFrame, light, point_like: bool) -> None:
-    u = b.var("u", _sample(b))
+    u = b.var("u", _sample(b, p))
     count = call("to_float", b.global_("light_sample_count"))
     le = _emitted_radiance(p)
     if str(light.params.get("texture:file", "") or ""):

@@ -382,8 +382,12 @@ def test_distant_light_with_angle_gives_Le_pi_sin2_theta_max_cos_theta():
 
 @pytest.mark.parametrize("angle", [0.53, 10.0, 60.0])
 def test_normalized_distant_light_gives_Le_cos_theta_whatever_its_angle(angle):
-    E = irradiance(distant(angle, normalize=True), [[0, 0, 0]], UP)
-    np.testing.assert_allclose(E[0], 2.0 * COS_TILT, rtol=2e-3)
+    # 32 points at the origin, each with its own rotation of the 64 samples:
+    # their mean is the estimator's expectation to well within the tolerance
+    # whatever the light's sampling seed (one point's error at 60 degrees is
+    # up to ~0.5%: cos varies over the cone).
+    E = irradiance(distant(angle, normalize=True), np.zeros((32, 3)), UP)
+    np.testing.assert_allclose(E.mean(axis=0), 2.0 * COS_TILT, rtol=2e-3)
 
 
 def test_normalized_distant_light_wider_than_a_hemisphere_divides_by_2_minus_sin2_pi():
