@@ -22,6 +22,7 @@ from lightspeed.specialize.diagnostics import Diagnostics, InputError
 from .input_checks import check_finite_value, non_finite_transform_error
 from .material_sync import plain_value
 from .mesh_topology import read_only
+from .scene_delegate import NON_INPUT_PARAMETERS
 
 # Concrete UsdLux schema -> Light.type (lightspeed.bake.scene.LIGHT_TYPES).
 LIGHT_SCHEMAS = {
@@ -33,10 +34,6 @@ LIGHT_SCHEMAS = {
     "DomeLight_1": "dome",
     "CylinderLight": "cylinder",
 }
-
-# Schema attributes outside the inputs: namespace that change how a light
-# emits, so they travel with the inputs.
-NON_INPUT_PARAMS = ("treatAsPoint", "treatAsLine", "poleAxis")
 
 # Sizes and angles where a negative value has no meaning.
 _NON_NEGATIVE = ("radius", "width", "height", "length", "angle", "shaping:cone:angle")
@@ -84,7 +81,7 @@ def sync_light(
         name = attr.GetName()
         if name.startswith("inputs:"):
             key = name[len("inputs:") :]
-        elif name in NON_INPUT_PARAMS:
+        elif name in NON_INPUT_PARAMETERS:
             key = name
         else:
             continue

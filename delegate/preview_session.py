@@ -35,6 +35,7 @@ from lightspeed.bake.shot_bake import ShotBake
 from lightspeed.bake.shot_setup import lower_scene_materials, render_space_light
 from lightspeed.bake.specialization import file_stem, light_variant_key
 from lightspeed.delegate.input_checks import is_finite_value
+from lightspeed.delegate.scene_delegate import NON_INPUT_PARAMETERS
 from lightspeed.graph.preview_graph import PreviewGraph, ProgressiveFrame
 from lightspeed.graph.preview_inputs import IndirectFramebufferData, PreviewLight, ShadingBlock, \
     ShadowCasters, ShadowSpec
@@ -227,6 +228,9 @@ class PreviewSession:
                 # An input the stage never authored (a schema default, e.g.
                 # shadow:enable before ShadowAPI is applied).
                 names = [attribute_path[len(f"{path}.inputs:"):]]
+            elif not names and attribute_path[len(path) + 1:] in NON_INPUT_PARAMETERS and \
+                    attribute_path.startswith(f"{path}."):
+                names = [attribute_path[len(path) + 1:]]  # treatAsPoint, never authored
             if names:
                 params = {**light.params, names[0]: value}
                 paths = {**light.param_paths, names[0]: attribute_path}

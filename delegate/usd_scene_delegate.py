@@ -37,10 +37,11 @@ from lightspeed.specialize.diagnostics import Diagnostics, InputError
 
 from .change_tracking import ChangeTracker, DirtyBits
 from .input_checks import check_finite_value
-from .light_sync import LIGHT_SCHEMAS, NON_INPUT_PARAMS, sync_light, validate_light
+from .light_sync import LIGHT_SCHEMAS, sync_light, validate_light
 from .material_sync import plain_value
 from .scene_delegate import CAMERA, DOME_POLE_AXIS, LIGHT_LINK, MATERIAL, MESH, \
-    PRIM_TYPE_OF_LIGHT, SHADOW_API, SHADOW_LINK, SHAPING_API, SceneDelegate, SceneInfo
+    NON_INPUT_PARAMETERS, PRIM_TYPE_OF_LIGHT, SHADOW_API, SHADOW_LINK, SHAPING_API, \
+    SceneDelegate, SceneInfo
 from .scene_sync import sync_stage
 
 _MESH_PROPERTY_BITS = (("points", DirtyBits.DirtyPoints), ("normals", DirtyBits.DirtyPrimvar),
@@ -54,7 +55,7 @@ def _light_property_bits(name: str) -> DirtyBits:
     """A light property's dirty bit, as UsdImaging's light adapter decides."""
     if name.startswith("inputs:shadow:"):
         return DirtyBits.DirtyShadowParams
-    if name.startswith("inputs:") or name in NON_INPUT_PARAMS:
+    if name.startswith("inputs:") or name in NON_INPUT_PARAMETERS:
         return DirtyBits.DirtyParams
     if name.startswith("xformOp"):
         return DirtyBits.DirtyTransform
