@@ -87,6 +87,8 @@ def installed_wheel(tmp_path_factory) -> Path:
 def test_wheel_ships_the_plug_info_with_a_package_root(installed_wheel):
     info = json.loads((installed_wheel / "lightspeed" / "plugInfo.json").read_text())
     assert info["Plugins"][0]["Root"] == "."
+    checkout = json.loads((REPO / "plugInfo.json").read_text())
+    assert info["Plugins"][0]["Info"] == checkout["Plugins"][0]["Info"]  # the same declaration
     for package in LAYOUT.values():
         assert (installed_wheel / package.replace(".", "/") / "__init__.py").is_file()
 
@@ -143,12 +145,51 @@ def test_every_cli_command_and_option_is_documented_in_the_readme():
                     assert option in readme, f"{name} {option}"
 
 
+# What a real Hydra sees (HfPluginRegistry::_DiscoverPlugins starts from
+# PlugRegistry::GetAllDerivedTypes of HdRendererPlugin), and the ancestry of
+# every type the lightspeed plugin declares.
+HYDRA_VIEW = """
+import json
+from pxr import Plug, Tf
+registry = Plug.Registry()
+registry.GetAllPlugins()  # reads PXR_PLUGINPATH_NAME, as a Hydra host's Plug has by then
+base = Tf.Type.FindByName("HdRendererPlugin")
+derived = {t.typeName: registry.GetPluginForType(t).name
+           for t in Plug.Registry.GetAllDerivedTypes(base)}
+lightspeed = registry.GetPluginWithName("lightspeed")
+ancestors = {name: [a.typeName for a in Tf.Type.FindByName(name).GetAllAncestorTypes()]
+             for name in lightspeed.metadata["Types"]}
+print(json.dumps({"derived": derived, "ancestors": ancestors, "path": lightspeed.path}))
+"""
+
+
+def test_a_real_hydra_would_not_list_the_installed_wheels_renderer(installed_wheel, tmp_path):
+    """The wheel's plugInfo.json beside a full USD build's hdStorm (whose
+    plugInfo.json declares "bases": ["HdRendererPlugin"], as a USD build
+    ships it): Hydra's renderer types are hdStorm's alone."""
+    storm = tmp_path / "hdStorm"
+    storm.mkdir()
+    (storm / "plugInfo.json").write_text(json.dumps({"Plugins": [{
+        "Type": "library", "Name": "hdStorm", "Root": ".", "LibraryPath": "libhdStorm.so",
+        "Info": {"Types": {"HdStormRendererPlugin": {
+            "bases": ["HdRendererPlugin"], "displayName": "GL", "priority": 0}}}}]}))
+    plugin_path = os.pathsep.join([str(installed_wheel / "lightspeed"), str(storm)])
+    view = _python(HYDRA_VIEW, {"PYTHONPATH": str(installed_wheel),
+                                "PXR_PLUGINPATH_NAME": plugin_path}, tmp_path)
+    assert Path(view["path"]).resolve() == (installed_wheel / "lightspeed").resolve()
+    assert view["derived"] == {"HdStormRendererPlugin": "hdStorm"}
+    assert "LightspeedRendererPluginBase" in view["ancestors"]["LightspeedRendererPlugin"]
+    for name, ancestors in view["ancestors"].items():
+        assert not {"HdRendererPlugin", "HdxRendererPlugin", "HfPluginBase"} & set(ancestors), \
+            name
+
+
 RENDERER_PROBE = """
 import json
 from lightspeed.renderer_plugin import create_renderer_plugin, renderer_plugins
 plugin = create_renderer_plugin("Lightspeed")
-print(json.dumps({"renderers": [[p.id, p.display_name, p.priority, p.plugin_path]
-                                for p in renderer_plugins()],
+print(json.dumps({"renderers": [[p.id, p.display_name, p.priority, p.plugin_path,
+                                 p.instantiable] for p in renderer_plugins()],
                   "class_module": type(plugin).__module__,
                   "module_file": __import__(type(plugin).__module__).__file__}))
 """
@@ -158,9 +199,9 @@ def test_the_installed_wheel_offers_the_renderer_plugin(installed_wheel, tmp_pat
     """Hydra-style discovery from the installed package alone: no
     PXR_PLUGINPATH_NAME, no checkout on the path."""
     info = _python(RENDERER_PROBE, {"PYTHONPATH": str(installed_wheel)}, tmp_path)
-    ((renderer, display, priority, path),) = [r for r in info["renderers"]
-                                              if r[0] == "LightspeedRendererPlugin"]
-    assert (display, priority) == ("Lightspeed", 99)
+    ((renderer, display, priority, path, instantiable),) = [
+        r for r in info["renderers"] if r[0] == "LightspeedRendererPlugin"]
+    assert (display, priority, instantiable) == ("Lightspeed", 99, True)
     assert Path(path).resolve() == (installed_wheel / "lightspeed").resolve()
     assert Path(info["module_file"]).resolve().is_relative_to(installed_wheel.resolve())
 

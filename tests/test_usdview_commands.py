@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import ast
 import json
+import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -46,6 +49,45 @@ def test_the_usdview_plugin_is_a_python_plugin_container():
     calls = {node.attr for node in ast.walk(shell) if isinstance(node, ast.Attribute)
              and isinstance(node.value, ast.Name) and node.value.id == "usdview_commands"}
     assert calls == {"bake_current_shot", "open_live_preview"}
+
+
+# What usdview reads from Plug, without usdview: its plugin containers
+# (types derived from PluginContainer) and its renderer menu (Hydra's
+# HfPluginRegistry lists the types derived from HdRendererPlugin).
+USDVIEW_VIEW = """
+import json
+from pxr import Plug, Tf
+registry = Plug.Registry()
+registry.GetAllPlugins()  # reads PXR_PLUGINPATH_NAME
+def derived(base):
+    return sorted(t.typeName for t in Plug.Registry.GetAllDerivedTypes(Tf.Type.FindByName(base)))
+print(json.dumps({"containers": derived("pxr.Usdviewq.plugin.PluginContainer"),
+                  "renderers": derived("HdRendererPlugin")}))
+"""
+
+
+def test_the_readmes_usdview_setup_gives_the_menu_and_no_broken_renderer(tmp_path):
+    """PXR_PLUGINPATH_NAME as usdview_scripts/README.md sets it, in a USD
+    build whose hdStorm declares the one Hydra renderer: usdview finds the
+    Lightspeed container, and its renderer menu holds Storm alone - no
+    "Lightspeed" entry that fails with "missing TfType registration"."""
+    storm = tmp_path / "hdStorm"
+    storm.mkdir()
+    (storm / "plugInfo.json").write_text(json.dumps({"Plugins": [{
+        "Type": "library", "Name": "hdStorm", "Root": ".", "LibraryPath": "libhdStorm.so",
+        "Info": {"Types": {"HdStormRendererPlugin": {
+            "bases": ["HdRendererPlugin"], "displayName": "GL", "priority": 0}}}}]}))
+    lightspeed = Path(sys.executable).with_name("lightspeed")  # the installed command
+    plugin_path = subprocess.run([str(lightspeed), "plugin-path"], capture_output=True,
+                                 text=True, check=True).stdout.strip()
+    env = {"PATH": os.environ.get("PATH", ""), "HOME": os.environ.get("HOME", str(tmp_path)),
+           "PXR_PLUGINPATH_NAME": os.pathsep.join([str(SCRIPTS), plugin_path, str(storm)])}
+    out = subprocess.run([sys.executable, "-c", USDVIEW_VIEW], env=env, cwd=tmp_path,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    view = json.loads(out.stdout.strip().splitlines()[-1])
+    assert view["containers"] == ["lightspeed_usdview.LightspeedPluginContainer"]
+    assert view["renderers"] == ["HdStormRendererPlugin"]
 
 
 def test_bake_current_shot_bakes_beside_the_stage(usdview_api):
