@@ -19,10 +19,14 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade
 from lightspeed.bake.scene import Connection, Material, ShaderInput, ShaderNode, SkippedPrim
 from lightspeed.specialize.diagnostics import Diagnostics, InputError
 from lightspeed.specialize.shader_registry import is_supported_shader
+from lightspeed.specialize.textures import probe_texture
+from lightspeed.specialize.usdshade_frontend import connection_cycle, connection_cycle_error
 
 from .input_checks import check_finite_value
 
 UNIVERSAL_RENDER_CONTEXT = UsdShade.Tokens.universalRenderContext  # ""
+# UsdLux's texture input (rect and dome lights): its asset is a texture.
+LIGHT_TEXTURE_INPUT = ".inputs:texture:file"
 
 
 def binding_purposes(
@@ -101,7 +105,34 @@ def resolve_asset(asset: Sdf.AssetPath, attr_path: str, diagnostics: Diagnostics
     if not asset.resolvedPath:
         diagnostics.warn("missing-asset", attr_path, f"asset @{authored}@ could not be resolved")
         return ""
+    if attr_path.endswith(LIGHT_TEXTURE_INPUT):
+        return checked_texture(asset.resolvedPath, attr_path, diagnostics)
     return asset.resolvedPath
+
+
+def checked_texture(file: str, attr_path: str, diagnostics: Diagnostics,
+                    reader: str | None = None) -> str:
+    """``file`` if it can be read as a texture, else "" with an
+    ``unreadable-texture`` warning at the attribute that names it.
+
+    The check is `textures.probe_texture`, the first step of loading: a file
+    that is unreadable (not an image, truncated, failing a checksum, an
+    unsupported layout) or refused (over `textures.MAX_TEXTURE_PIXELS`) is
+    reported here, at sync, where the attribute is known - so ``info`` says
+    what ``render`` would - and the renderer uses the fallback without
+    trying it again.  ``reader`` is the shader input that reads the value
+    when that is not ``attr_path`` itself (a material interface input).
+    """
+    if not file:
+        return file
+    try:
+        probe_texture(file)
+    except InputError as exc:
+        via = f" (read by {reader})" if reader and reader != attr_path else ""
+        diagnostics.warn("unreadable-texture", attr_path,
+                         f"texture @{file}@{via}: {exc.message}; using the fallback")
+        return ""
+    return file
 
 
 @dataclass
@@ -132,6 +163,10 @@ class MaterialSync:
         displacement = self._terminal(
             material.ComputeDisplacementSource(UNIVERSAL_RENDER_CONTEXT), nodes
         )
+        roots = [t.node for t in (surface, displacement) if t is not None]
+        cycle = connection_cycle(nodes, roots)
+        if cycle is not None:
+            raise connection_cycle_error(path, cycle)
         if surface is None:
             contexts = sorted(
                 {
@@ -171,15 +206,16 @@ class MaterialSync:
             if path in nodes:
                 continue
             inputs: dict[str, ShaderInput] = {}
+            shader_id = self._shader_id(shader)
             for shader_input in shader.GetInputs():
-                resolved = self._input(shader_input)
+                resolved = self._input(shader_input, shader_id)
                 if resolved is None:
                     continue
                 inputs[resolved.name] = resolved
                 if resolved.connection is not None:
                     stage = shader.GetPrim().GetStage()
                     pending.append(UsdShade.Shader(stage.GetPrimAtPath(resolved.connection.node)))
-            nodes[path] = ShaderNode(path=path, shader_id=self._shader_id(shader), inputs=inputs)
+            nodes[path] = ShaderNode(path=path, shader_id=shader_id, inputs=inputs)
 
     def _shader_id(self, shader: UsdShade.Shader) -> str:
         shader_id = shader.GetShaderId() or ""
@@ -196,9 +232,10 @@ class MaterialSync:
             self.skipped[path] = SkippedPrim(path, "Shader", reason)
         return str(shader_id)
 
-    def _input(self, shader_input: UsdShade.Input) -> ShaderInput | None:
+    def _input(self, shader_input: UsdShade.Input, shader_id: str) -> ShaderInput | None:
         """Resolve one shader input; None when it is neither authored nor
-        connected (the shader's own default applies)."""
+        connected (the shader's own default applies).  A UsdUVTexture's file
+        is checked as a texture (`checked_texture`)."""
         attr = shader_input.GetAttr()
         connected = shader_input.HasConnectedSource()
         if not connected and not attr.HasAuthoredValue():
@@ -234,6 +271,9 @@ class MaterialSync:
                 )
             producer_path = str(producer.GetPath())
             value = plain_value(producer.Get(time), producer_path, self.diagnostics)
+            if shader_id == "UsdUVTexture" and name == "file" and isinstance(value, str):
+                value = checked_texture(value, producer_path, self.diagnostics,
+                                        reader=str(attr.GetPath()))
             # The attribute that holds the value is the one to fix (a
             # material's interface input when the shader reads one).
             check_finite_value(value, name, producer_path)

@@ -1,9 +1,12 @@
 """A summary of a synced `Scene` for ``lightspeed info STAGE [--json]``.
 
 The report says what the renderer will see: how much geometry, which
-materials and lights, the camera and image, the motion samples, and - one
-line each, by path - every prim the sync skipped and every warning, so
-nothing unsupported goes unnoticed.
+materials and lights, the camera and image, the motion samples, the texture
+files and the size each is held at, and - one line each, by path - every
+prim the sync skipped and every warning, so nothing unsupported goes
+unnoticed.  Texture files the renderer cannot use (missing, unreadable,
+refused by the pixel guard) are among the warnings: the sync reports them
+at the attribute that names them, as ``render`` and ``bake`` do.
 """
 
 from __future__ import annotations
@@ -12,6 +15,11 @@ from collections import Counter
 from typing import Any
 
 from lightspeed.bake.scene import LIGHT_TYPES, Scene
+from lightspeed.specialize.diagnostics import InputError
+from lightspeed.specialize.textures import held_size, probe_texture
+
+# Light inputs whose asset is a texture (UsdLux rect and dome lights).
+_LIGHT_TEXTURE = "texture:file"
 
 
 def scene_report(scene: Scene) -> dict[str, Any]:
@@ -61,6 +69,7 @@ def scene_report(scene: Scene) -> dict[str, Any]:
             "exposure_scale": float(camera.exposure_scale),
             "moving": bool(camera.moving),
         },
+        "textures": texture_files(scene),
         "skipped": [
             {"path": s.path, "type": s.type_name, "reason": s.reason} for s in scene.skipped
         ],
@@ -95,6 +104,13 @@ def format_scene_report(report: dict[str, Any]) -> str:
     lines.append(f"materials  {counts['materials']} ({counts['shader_nodes']} shader nodes)")
     lights = ", ".join(f"{n} {kind}" for kind, n in report["lights_by_type"].items() if n)
     lines.append(f"lights     {counts['lights']}" + (f" ({lights})" if lights else ""))
+    lines.append(f"textures   {len(report['textures'])}")
+    for texture in report["textures"]:
+        width, height = texture["size"]
+        held = texture["held"]
+        reduced = f", held from {held[0]}x{held[1]}" if held != [width, height] else ""
+        lines.append(f"  {texture['file']} ({texture['format']} {width}x{height}{reduced}): "
+                     + ", ".join(texture["attributes"]))
     lines.append(f"skipped    {counts['skipped']}")
     for skipped in report["skipped"]:
         lines.append(f"  {skipped['path']} [{skipped['type'] or 'typeless'}]: {skipped['reason']}")
@@ -105,6 +121,41 @@ def format_scene_report(report: dict[str, Any]) -> str:
     if filtered:
         lines.append("filtered   " + ", ".join(f"{k} {v}" for k, v in filtered.items()))
     return "\n".join(lines)
+
+
+def texture_files(scene: Scene) -> list[dict[str, Any]]:
+    """Every texture file the scene reads, once each, with the attributes
+    that name it, its size and the size of the finest level a texture keeps
+    (`textures.MAX_RESIDENT_TEXELS`).  Files the sync found unusable are not
+    here: it replaced them by "" and warned."""
+    named_by: dict[str, list[str]] = {}
+    for material in scene.materials.values():
+        for node in material.nodes.values():
+            file = node.inputs.get("file") if node.shader_id == "UsdUVTexture" else None
+            if file is not None and isinstance(file.value, str) and file.value:
+                named_by.setdefault(file.value, []).append(
+                    file.param_path or f"{node.path}.inputs:file")
+    for light in scene.lights:
+        file = light.param(_LIGHT_TEXTURE)
+        if isinstance(file, str) and file:
+            named_by.setdefault(file, []).append(
+                light.param_paths.get(_LIGHT_TEXTURE, f"{light.path}.inputs:{_LIGHT_TEXTURE}"))
+    report = []
+    for file, attributes in sorted(named_by.items()):
+        try:
+            info = probe_texture(file)
+        except InputError:
+            continue  # changed since the sync, which warned about what it saw
+        report.append({
+            "file": file,
+            "attributes": sorted(set(attributes)),
+            "format": info.format,
+            "size": [info.width, info.height],
+            "channels": info.channels,
+            "bit_depth": info.bit_depth,
+            "held": list(held_size(info.width, info.height)),
+        })
+    return report
 
 
 def _plain(value: Any) -> Any:

@@ -21,7 +21,7 @@ import numpy as np
 from .diagnostics import Diagnostics
 from .environment_map import EnvironmentMapCache
 from .ies_profile import IesProfileCache
-from .textures import TextureCache, sample_texture
+from .textures import TextureCache, sample_texture, warn_if_reduced
 
 
 class PrimvarSource(Protocol):
@@ -163,11 +163,18 @@ class ShadingPoints:
                                                          self.services.diagnostics) is not None
 
     def texture(self, file, st, dst_dx, dst_dy, wrap_s, wrap_t, color_space):
-        tex = self.services.textures.get(file, color_space, self.services.diagnostics)
+        """One filtered lookup per point, (n, 4).  A uniform st (a constant
+        or unconnected ``inputs:st``) is looked up at every point, with each
+        point's own footprint."""
+        diagnostics = self.services.diagnostics
+        tex = self.services.textures.get(file, color_space, diagnostics)
         if tex is None:
             return None
-        return sample_texture(tex, np.asarray(st, np.float32), dst_dx, dst_dy, wrap_s, wrap_t,
+        st = np.broadcast_to(np.asarray(st, np.float32), (self.size, 2))
+        rgba = sample_texture(tex, st, dst_dx, dst_dy, wrap_s, wrap_t,
                               max_anisotropy=self.services.max_anisotropy)
+        warn_if_reduced(tex, diagnostics)
+        return rgba
 
     def _points3(self, value) -> np.ndarray:
         """Per-point (n, 3) arrays from possibly uniform IR values."""

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from . import ir
-from .diagnostics import Diagnostics
+from .diagnostics import Diagnostics, InputError
 from .ir import FLOAT, FLOAT2, FLOAT4, Expr, IRType
 from .ir_builder import ProgramBuilder, call
 from .shader_registry import PRIMVAR_READER_IDS
@@ -137,7 +137,7 @@ class _NetworkLowering:
         self.diag = diagnostics
         self.node_outputs: dict[str, dict[str, Expr] | None] = {}
         self.unsupported: set[str] = set()
-        self._visiting: set[str] = set()
+        self._visiting: dict[str, None] = {}  # the nodes being lowered, consumer first
         self._names: dict[str, str] = {}  # attribute path -> uniform name
 
     # ------------------------------------------------------------ inputs
@@ -193,13 +193,13 @@ class _NetworkLowering:
             self.node_outputs[path] = None
             return None
         if path in self._visiting:
-            self.diag.warn("cycle", path, "shader network has a cycle; input uses its default")
-            return None
-        self._visiting.add(path)
+            chain = list(self._visiting)
+            raise connection_cycle_error(self.material.path, chain[chain.index(path):] + [path])
+        self._visiting[path] = None
         try:
             outputs = self._lower_node(node)
         finally:
-            self._visiting.discard(path)
+            del self._visiting[path]
         self.node_outputs[path] = outputs
         return outputs
 
@@ -279,6 +279,47 @@ class _NetworkLowering:
         return unique
 
 
+def connection_cycle(nodes: dict[str, Any], roots: list[str]) -> list[str] | None:
+    """The first connection cycle reachable from ``roots`` in a network
+    (``nodes`` shaped like `bake.scene.Material.nodes`), as the shader paths
+    along it, consumer first and closing on its first node; None if the
+    network is acyclic.  A cycle has no value to compute: each of its shaders
+    would need its own output first."""
+    done: set[str] = set()
+    for root in roots:
+        if root in done or root not in nodes:
+            continue
+        path_to: list[str] = [root]
+        on_path = {root}
+        pending = [iter(_upstream(nodes[root], nodes))]
+        while pending:
+            upstream = next(pending[-1], None)
+            if upstream is None:
+                pending.pop()
+                finished = path_to.pop()
+                on_path.discard(finished)
+                done.add(finished)
+            elif upstream in on_path:
+                return path_to[path_to.index(upstream):] + [upstream]
+            elif upstream not in done:
+                path_to.append(upstream)
+                on_path.add(upstream)
+                pending.append(iter(_upstream(nodes[upstream], nodes)))
+    return None
+
+
+def _upstream(node: Any, nodes: dict[str, Any]) -> list[str]:
+    return sorted({inp.connection.node for inp in node.inputs.values()
+                   if inp.connection is not None and inp.connection.node in nodes})
+
+
+def connection_cycle_error(material_path: str, cycle: list[str]) -> InputError:
+    """The error for a connection cycle, naming its shaders."""
+    return InputError(f"shader connection cycle {' -> '.join(cycle)} (each reads the next one's "
+                      "output): the network has no value to compute; break one connection",
+                      where=material_path)
+
+
 def _coerce(expr: Expr, t: IRType) -> Expr | None:
     """UsdShade connection rules between our value types."""
     src = expr.type
@@ -313,7 +354,6 @@ def _convert_value(value: Any, t: IRType, where: str) -> Any:
         return int(value)
     array = np.asarray(value, dtype=np.float64).reshape(-1)
     if not np.all(np.isfinite(array)):
-        from .diagnostics import InputError
         raise InputError(f"value {value!r} is not finite", where=where)
     if array.size == 1 and t.width > 1:
         array = np.repeat(array, t.width)
@@ -326,4 +366,4 @@ def _convert_value(value: Any, t: IRType, where: str) -> Any:
 
 
 __all__ = ["MaterialPrograms", "lower_material", "fallback_material_programs",
-           "FALLBACK_MATERIAL_PATH"]
+           "connection_cycle", "connection_cycle_error", "FALLBACK_MATERIAL_PATH"]

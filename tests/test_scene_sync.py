@@ -1033,7 +1033,8 @@ def texture_material(stage, file_value):
 
 def test_existing_texture_resolves_to_an_absolute_path(tmp_path):
     image = tmp_path / "wood.png"
-    image.write_bytes(b"\x89PNG\r\n")
+    from PIL import Image
+    Image.new("RGB", (1, 1)).save(image)  # readable: an unreadable texture syncs as ""
     stage = new_stage()
     texture_material(stage, str(image))
     file_input = sync(stage).materials["/Looks/T"].nodes["/Looks/T/Tex"].inputs["file"]

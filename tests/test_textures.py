@@ -13,6 +13,7 @@ import OpenEXR
 import pytest
 from PIL import Image
 
+from lightspeed.specialize import textures
 from lightspeed.specialize.diagnostics import Diagnostics, InputError
 from lightspeed.specialize.textures import (
     Texture,
@@ -708,6 +709,201 @@ def test_cache_evicts_least_recently_used_beyond_its_byte_budget(tmp_path):
     cache.get(paths[2], "auto", diag)
     assert len(cache) == 2 and cache.nbytes <= 2 * one
     assert cache.get(paths[0], "auto", diag) is a
+
+
+# ---------------------------------------------------------------------------
+# A uniform st (a constant or unauthored inputs:st)
+
+
+def test_one_st_with_per_point_footprints_is_looked_up_at_every_point(tex2x2):
+    # The interpreter hands a constant st over as one pair, its (zero)
+    # footprints per point: each point reads the texel under that st.
+    st = np.array(texel_centre(1, 0, 2, 2))
+    got = sample_texture(tex2x2, st, np.zeros((3, 2)), np.zeros((3, 2)), "clamp", "clamp")
+    np.testing.assert_array_equal(got, np.broadcast_to(tex2x2.levels[0][0, 1], (3, 4)))
+
+
+def test_shading_points_look_a_uniform_st_up_for_each_point(tmp_path):
+    from lightspeed.specialize.shading_points import ShadingPoints, ShadingServices
+
+    path = tmp_path / "c.png"
+    img = np.arange(2 * 2 * 3, dtype=np.uint8).reshape(2, 2, 3) * 20
+    Image.fromarray(img).save(path)
+    points = ShadingPoints(4, {}, ShadingServices())
+    st = np.array(texel_centre(0, 1, 2, 2), np.float32)  # bottom-left texel
+    got = points.texture(str(path), st, np.zeros((4, 2)), np.zeros((4, 2)), "clamp", "clamp",
+                         "raw")
+    expected = np.append(img[1, 0] / np.float32(255.0), 1.0).astype(np.float32)
+    np.testing.assert_array_equal(got, np.broadcast_to(expected, (4, 4)))
+
+
+# ---------------------------------------------------------------------------
+# Memory policy: the pixel guard, the resident budget, banded building
+
+
+def chain_sizes(h: int, w: int) -> list[tuple[int, int]]:
+    sizes = [(h, w)]
+    while sizes[-1] != (1, 1):
+        sizes.append((max(1, sizes[-1][0] // 2), max(1, sizes[-1][1] // 2)))
+    return sizes
+
+
+def test_a_texture_holds_only_the_levels_within_its_texel_budget():
+    img = np.random.default_rng(3).random((16, 12, 3)).astype(np.float32)
+    whole = Texture(img)
+    held = Texture(img, max_texels=8 * 6)  # 16 x 12 = 192 texels do not fit, 8 x 6 do
+    assert held.base_level == 1 and held.level_count == len(whole.levels)
+    assert (held.width, held.height) == (12, 16)  # footprints still in level-0 texels
+    assert len(held.levels) == len(whole.levels) - 1
+    for mine, full in zip(held.levels, whole.levels[1:]):
+        np.testing.assert_array_equal(mine, full)
+    assert held.nbytes == 16 * sum(h * w for h, w in chain_sizes(16, 12)[1:])
+
+
+@pytest.mark.parametrize("shape", [(13, 7), (9, 16), (1, 11), (17, 1), (6, 6)])
+def test_a_chain_built_from_two_row_bands_is_bitwise_the_whole_image_chain(
+        monkeypatch, shape):
+    img = np.random.default_rng(4).random(shape + (4,)).astype(np.float32)
+    whole = Texture(img)  # one band: these images are far below _BAND_TEXELS
+    monkeypatch.setattr(textures, "_BAND_TEXELS", 1)  # two rows a band
+    # Every budget: each level in turn arrives through the finer, transient ones.
+    for h, w in chain_sizes(*shape):
+        held = Texture(img, max_texels=h * w)
+        assert held.levels[0].shape[:2] == (h, w)
+        for mine, full in zip(held.levels, whole.levels[held.base_level:]):
+            np.testing.assert_array_equal(mine, full)
+
+
+def write_kind(path, kind: str):
+    rng = np.random.default_rng(5)
+    if kind == "exr":
+        plane = rng.random((7, 10)).astype(np.float16)
+        write_exr(path, {"R": plane, "G": plane * 2, "A": plane / 2})
+    elif kind == "rgb16":
+        write_png(path, rng.integers(0, 65536, (7, 10, 3), dtype=np.uint16))
+    elif kind == "palette":
+        im = Image.fromarray(rng.integers(0, 4, (7, 10), dtype=np.uint8), "P")
+        im.putpalette([0, 0, 0, 255, 0, 0, 0, 255, 0, 0, 0, 255] + [0] * 756)
+        im.save(path, transparency=2)
+    else:
+        channels = {"grey": 1, "grey_alpha": 2, "rgb": 3, "rgba": 4}[kind]
+        img = rng.integers(0, 256, (7, 10, channels), dtype=np.uint8)
+        Image.fromarray(img[:, :, 0] if channels == 1 else img).save(path)
+
+
+@pytest.mark.parametrize("kind", ["grey", "grey_alpha", "rgb", "rgba", "palette", "rgb16", "exr"])
+def test_files_decode_to_the_same_texture_in_bands_as_whole(tmp_path, monkeypatch, kind):
+    path = str(tmp_path / ("t.exr" if kind == "exr" else "t.png"))
+    write_kind(path, kind)
+    whole = load_texture(path)
+    monkeypatch.setattr(textures, "_BAND_TEXELS", 1)
+    banded = load_texture(path)
+    for a, b in zip(whole.levels, banded.levels, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_the_pixel_guard_refuses_a_file_by_its_header_before_decoding(tmp_path, monkeypatch):
+    path = tmp_path / "big.png"
+    Image.fromarray(np.zeros((12, 10, 3), np.uint8)).save(path)
+
+    def decode(self):
+        raise AssertionError("a refused file was decoded")
+
+    monkeypatch.setattr(textures._PillowFile, "decode", decode)
+    with pytest.raises(InputError, match="10 x 12 = 120 pixels") as info:
+        load_texture(str(path), max_pixels=119)
+    assert info.value.where == str(path) and "MAX_TEXTURE_PIXELS" in info.value.message
+    monkeypatch.setattr(textures, "MAX_TEXTURE_PIXELS", 119)
+    with pytest.raises(InputError, match="10 x 12"):
+        textures.probe_texture(str(path))
+    monkeypatch.setattr(textures, "MAX_TEXTURE_PIXELS", 120)
+    assert textures.probe_texture(str(path)).pixels == 120
+
+
+def test_a_texture_over_pillows_own_limit_loads_when_ours_admits_it(tmp_path, monkeypatch):
+    from PIL import Image as PillowImage
+
+    path = tmp_path / "t.png"
+    img = np.random.default_rng(6).integers(0, 256, (8, 8, 3), dtype=np.uint8)
+    Image.fromarray(img).save(path)
+    monkeypatch.setattr(PillowImage, "MAX_IMAGE_PIXELS", 10)  # 64 > 2 x 10: Pillow refuses
+    tex = load_texture(str(path), "raw")
+    np.testing.assert_array_equal(tex.levels[0][:, :, :3], img / np.float32(255.0))
+    assert PillowImage.MAX_IMAGE_PIXELS == 10  # Pillow's setting is left as it was
+
+
+def test_a_lookup_finer_than_the_held_levels_reads_the_finest_held_and_says_so(tmp_path):
+    from lightspeed.specialize.shading_points import ShadingPoints, ShadingServices
+
+    path = str(tmp_path / "t.png")
+    Image.fromarray(np.random.default_rng(7).integers(0, 256, (8, 8, 3), np.uint8)).save(path)
+    diagnostics = Diagnostics()
+    services = ShadingServices(textures=TextureCache(max_texels=16), diagnostics=diagnostics)
+    points = ShadingPoints(1, {}, services)
+    st = np.array([texel_centre(1, 2, 4, 4)], np.float32)  # a texel centre of the 4 x 4 level
+    two_texels = np.array([[2 / 8, 0.0]]), np.array([[0.0, 2 / 8]])
+    points.texture(path, st, *two_texels, "clamp", "clamp", "raw")  # wants level 1: held
+    assert diagnostics.by_category("texture-reduced") == []
+    got = points.texture(path, st, np.zeros((1, 2)), np.zeros((1, 2)), "clamp", "clamp", "raw")
+    held = services.textures.get(path, "raw", diagnostics)
+    assert held.base_level == 1
+    np.testing.assert_array_equal(got[0], held.levels[0][2, 1])
+    [warning] = diagnostics.by_category("texture-reduced")
+    assert warning.where == path and "8 x 8" in warning.message and "4 x 4" in warning.message
+
+
+def test_loading_a_large_texture_never_holds_a_float_copy_of_it(tmp_path, monkeypatch):
+    import tracemalloc
+
+    size = 2048  # a realistic texture; its float32 RGBA copy would be 64 MiB
+    path = tmp_path / "large.png"
+    ramp = np.linspace(0, 255, size, dtype=np.float32)
+    img = np.stack(np.broadcast_arrays(ramp[None, :], ramp[:, None], ramp[None, ::-1]), axis=-1)
+    Image.fromarray(img.astype(np.uint8)).save(path, compress_level=1)
+    monkeypatch.setattr(textures, "_BAND_TEXELS", 1 << 16)  # 32-row bands, 1 MiB each
+    tracemalloc.start()
+    try:
+        tex = load_texture(str(path), max_texels=256 * 256)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    one_float_copy = size * size * 16
+    assert tex.base_level == 3  # 2048 / 2^3 = 256
+    assert tex.nbytes == 16 * sum(h * w for h, w in chain_sizes(size, size)[3:])
+    assert peak < one_float_copy / 4  # what is held plus a few bands, never the image
+
+
+@pytest.mark.parametrize("make", ["truncated", "bad_crc", "not_an_image", "exr_no_colour"])
+def test_a_probe_raises_the_error_loading_raises(tmp_path, make):
+    path = tmp_path / ("t.exr" if make.startswith("exr") else "t.png")
+    if make == "exr_no_colour":
+        write_exr(path, {"Z": np.ones((2, 2), np.float32)})
+    elif make == "not_an_image":
+        path.write_text("not an image")
+    else:
+        Image.fromarray(np.zeros((4, 4, 3), np.uint8)).save(path)
+        data = bytearray(path.read_bytes())
+        if make == "truncated":
+            data = data[:-20]
+        else:
+            data[40] ^= 0xFF  # inside IDAT: its CRC no longer matches
+        path.write_bytes(bytes(data))
+    with pytest.raises(InputError) as probed:
+        textures.probe_texture(str(path))
+    with pytest.raises(InputError) as loaded:
+        load_texture(str(path))
+    assert probed.value.where == loaded.value.where == str(path)
+    assert probed.value.message == loaded.value.message
+
+
+def test_a_probe_finds_a_truncated_jpeg(tmp_path):
+    path = tmp_path / "t.jpg"
+    Image.fromarray(np.random.default_rng(8).integers(0, 256, (64, 64, 3), np.uint8)).save(path)
+    path.write_bytes(path.read_bytes()[:-200])
+    with pytest.raises(InputError, match="cannot read texture"):
+        textures.probe_texture(str(path))
+    with pytest.raises(InputError, match="cannot read texture"):
+        load_texture(str(path))
 
 
 # ---------------------------------------------------------------------------

@@ -391,14 +391,14 @@ def test_authored_displacement_is_reported_as_unsupported():
         [f"{SURF}.inputs:displacement"]
 
 
-def test_connection_cycle_warns_and_breaks_the_loop_with_defaults():
-    # Two transforms feeding each other, the second feeding the emission.
+def test_connection_cycle_is_an_error_naming_the_material_and_its_shaders():
+    # Two transforms feeding each other, the second feeding the emission:
+    # neither has a value to compute.
     a, b_ = f"{MAT}/A", f"{MAT}/B"
     mat = material(surface(con("emissiveColor", b_, "result")),
                    shader(a, "UsdTransform2d", con("in", b_, "result")),
                    shader(b_, "UsdTransform2d", con("in", a, "result")))
-    diag = Diagnostics()
-    programs = lower_material(mat, diag)
-    assert [w.category for w in diag.warnings].count("cycle") == 1
-    ci = run_program(programs.surface, points(1))["Ci"]
-    assert np.isfinite(ci).all()
+    with pytest.raises(InputError, match="cycle") as info:
+        lower_material(mat, Diagnostics())
+    assert info.value.where == MAT
+    assert f"{b_} -> {a} -> {b_}" in info.value.message
