@@ -1,9 +1,20 @@
 """Cache compression (paper section 3.4): channels constant over the frame
 become literals, identical channels share one slot, and the dynamic program
-regenerated from the compressed layout folds what the literals make dead."""
+regenerated from the compressed layout folds what the literals make dead.
+
+"Constant" and "identical" are over the whole frame - every sample, every
+component - so the negative cases matter as much as the positive ones: two
+channels equal on some samples but not all keep a slot each, and a channel
+constant on some samples only stays stored.  A comparison of the first row
+(or any prefix of the samples, or the first component of a vector) would
+alias or inline them, and the image would be wrong on the samples that
+differ; the cases below put the difference where such a shortcut cannot see
+it, and check the image as well as the layout.
+"""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from lightspeed.specialize import ir
 from lightspeed.specialize.cache_compression import compress
@@ -65,6 +76,92 @@ def test_compressed_dynamic_program_gives_the_same_image():
     u = rng.uniform(0, 1, n)
     points = shading_points(n, rng, LiteralPrimvars(u=u, v=np.full(n, 0.25), w=u))
     split_and_compare(two_value_program(), points, [light("sphere", rng)], compressed=True)
+
+
+N_POINTS = 30
+# Samples where a channel departs from its twin, or from its constant: never
+# sample 0, so a first-row comparison sees two equal channels (a constant
+# one); the last alone defeats any comparison of a prefix of the samples.
+DEPARTURES = {"the last sample": [N_POINTS - 1], "one sample mid-frame": [N_POINTS // 2],
+              "every other sample but the first": list(range(1, N_POINTS, 2))}
+
+
+def compressed_two_values(u, v, w):
+    """`two_value_program` over points with primvars u, v, w: the
+    compressed layout's channels by their variable's name, the stats, the
+    points."""
+    points = shading_points(len(u), np.random.default_rng(5), LiteralPrimvars(u=u, v=v, w=w))
+    sp = specialize(two_value_program())
+    compressed, stats = compress(sp, run_program(sp.static, points))
+    by_label = {sp.channel_labels[n]: compressed.layout.channels[n] for n in sp.layout.channels}
+    return by_label, stats, points
+
+
+@pytest.mark.parametrize("where", DEPARTURES.values(), ids=DEPARTURES.keys())
+def test_channels_equal_on_some_samples_but_not_all_keep_a_slot_each(where):
+    rng = np.random.default_rng(2)
+    u = rng.uniform(0, 1, N_POINTS)
+    w = u.copy()
+    w[where] += 0.5  # u * 2 and w * 2 differ there, agree everywhere else
+    by_label, stats, points = compressed_two_values(u, np.full(N_POINTS, 0.25), w)
+    for name in ("u", "w"):
+        channel = by_label[name]
+        assert channel.stored and channel.alias_of is None and channel.literal is None, name
+    assert stats.aliased_channels == {}
+    assert stats.unique_scalars == stats.varying_scalars  # nothing shared
+    # And the image: an alias would read u's values where w's differ.
+    split_and_compare(two_value_program(), points, [light("sphere", rng)], compressed=True)
+
+
+@pytest.mark.parametrize("where", DEPARTURES.values(), ids=DEPARTURES.keys())
+def test_a_channel_constant_on_some_samples_only_is_not_a_literal(where):
+    rng = np.random.default_rng(3)
+    u = rng.uniform(0, 1, N_POINTS)
+    v = np.full(N_POINTS, 0.25)
+    v[where] = 0.75
+    by_label, stats, points = compressed_two_values(u, v, u)
+    assert by_label["v"].stored and by_label["v"].literal is None
+    assert by_label["v"].name not in stats.literal_channels
+    # The positive case still holds beside it: w is u on every sample.
+    assert by_label["w"].alias_of == by_label["u"].name or \
+        by_label["u"].alias_of == by_label["w"].name
+    split_and_compare(two_value_program(), points, [light("sphere", rng)], compressed=True)
+
+
+def two_colour_program():
+    """Ci = sum of Cl * (a + c), a = 2 * (x, y, z) and c = 2 * (x, y', z):
+    two colour channels whose first component is the same everywhere."""
+    b = ProgramBuilder("colours", "surface", source="/colours")
+    x, y, z = (b.primvar(n, FLOAT, 0.0) for n in ("x", "y", "z"))
+    y2 = b.primvar("y2", FLOAT, 0.0)
+    a = b.var("a", color(x * 2.0, y * 2.0, z * 2.0))
+    c = b.var("c", color(x * 2.0, y2 * 2.0, z * 2.0))
+    acc = b.var("acc", color(0.0))
+    with b.illuminance():
+        b.set(acc, acc + b.light("Cl") * a + b.light("Cl") * c)
+    b.output("Ci", acc)
+    return b.build()
+
+
+def test_colour_channels_are_compared_in_every_component():
+    """a and c are constant in red, agree in blue on every sample and in
+    green on all but the last: neither is a literal and they keep two
+    slots, since a channel is compared in every component (a comparison of
+    the first component alone would make both literals, or alias them)."""
+    rng = np.random.default_rng(6)
+    x, z = np.full(N_POINTS, 0.3), rng.uniform(0, 1, N_POINTS)
+    y = rng.uniform(0, 1, N_POINTS)
+    y2 = y.copy()
+    y2[-1] = 0.9
+    points = shading_points(N_POINTS, rng, LiteralPrimvars(x=x, y=y, z=z, y2=y2))
+    sp = specialize(two_colour_program())
+    compressed, stats = compress(sp, run_program(sp.static, points))
+    by_label = {sp.channel_labels[n]: compressed.layout.channels[n] for n in sp.layout.channels}
+    for name in ("a", "c"):
+        channel = by_label[name]
+        assert channel.stored and channel.alias_of is None and channel.literal is None, name
+    assert stats.aliased_channels == {}
+    split_and_compare(two_colour_program(), points, [light("sphere", rng)], compressed=True)
 
 
 def test_statically_zero_clearcoat_removes_the_clearcoat_lobe():

@@ -39,12 +39,12 @@ RAW_ATOL = 1e-6
 
 @pytest.fixture(scope="module")
 def ctx():
+    """A headless GL 4.3 context; one that cannot be made fails the tests
+    (or skips them where LIGHTSPEED_ALLOW_NO_GL=1 says there is no GL on
+    purpose): the suite's rule, tests/conftest.py."""
     import moderngl
 
-    try:
-        context = moderngl.create_context(standalone=True, backend="egl", require=430)
-    except Exception as exc:  # no EGL / GL 4.3 on this machine
-        pytest.skip(f"no OpenGL 4.3 context through EGL: {exc}")
+    context = moderngl.create_context(standalone=True, backend="egl", require=430)
     yield context
     context.release()
 

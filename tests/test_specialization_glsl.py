@@ -35,10 +35,10 @@ def texture_file(tmp_path_factory) -> str:
 
 @pytest.fixture(scope="module")
 def gpu():
-    try:
-        evaluator = GpuEvaluator()
-    except Exception as exc:  # no EGL / GL 4.3 here
-        pytest.skip(f"no OpenGL 4.3 context through EGL: {exc}")
+    """The evaluator on its own headless GL 4.3 context; one that cannot be
+    made fails the tests (or skips them where LIGHTSPEED_ALLOW_NO_GL=1 says
+    there is no GL on purpose): the suite's rule, tests/conftest.py."""
+    evaluator = GpuEvaluator()
     yield evaluator
     evaluator.release()
 

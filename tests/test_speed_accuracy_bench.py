@@ -1,28 +1,56 @@
 """`lightspeed bench`: the speed/accuracy harness reports every promised
-number, finite, for every cell of its grid (issue 8).
+number, finite, for every cell of its grid (issue 8), and the numbers point
+the way the trade says they do.
 
-The timings themselves are the machine's and never asserted; what is
-specified is the report's shape, that its ratios are finite and positive,
-that the Pareto front is the set of cells no other cell beats, and that
-what the grid varies changes what it should (more samples per pixel cost
-bake time; the reference is the grid's best).
+Absolute timings are the machine's and never asserted.  What is specified:
+the report's shape; that its ratios are finite and positive; that the Pareto
+front is the set of cells no other cell beats; that what the grid varies
+changes what it should (more samples per pixel cost bake time; the reference
+is the grid's best); and the *direction* of each trade:
+
+* accuracy: the final refinement is no less accurate than the coarse level,
+  and the light cache costs no accuracy (errors are deterministic, so these
+  are exact comparisons);
+* work: with the light cache an edit shades the edited light alone at each
+  level, without it every light and the light-independent term, and an edit
+  with N lights shades what an edit with one light does - within
+  `MANY_LIGHTS_TARGET_RATIO`, in fact exactly.  These are claims about work,
+  so they are checked by counting the shading samples the graph runs
+  (``PreviewGraph.samples_shaded``) through the bench's own measuring
+  functions, with their clock made that counter: deterministic on a shared
+  machine;
+* time: the one latency comparison asserted in seconds is the light cache's
+  speed-up, on a stage where the cache saves eight of nine shading passes,
+  so the medians' noise cannot flip it (see that test for the margin).
 """
 from __future__ import annotations
 
 import json
 import math
 import os
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from PIL import Image
 
-from lightspeed.cli import main
-from lightspeed.speed_accuracy_bench import ERROR_TIE, pareto_front
+from lightspeed import preview_command, speed_accuracy_bench as bench
+from lightspeed.bake.bake_pipeline import bake_shot
+from lightspeed.cli import Progress, _sync_shot, bake_settings, main
+from lightspeed.delegate.preview_session import PreviewSession
+from lightspeed.preview_benchmark import MANY_LIGHTS_TARGET_RATIO
+from lightspeed.speed_accuracy_bench import ERROR_TIE, LEVEL_NAMES, pareto_front
+from lightspeed.specialize.diagnostics import Diagnostics
 
 from stage_factory import add_light, add_quad, add_top_camera, lambert_material, new_stage
 
 RESOLUTION = (16, 12)
+KEY = "/World/Lights/Key"
+# Fill lights beside the key: without the light cache an edit shades all
+# of them again, with it only the edited one, so the cache's saving is
+# large enough (8 of 9 passes) to show in wall time, not just in work.
+FILLS = 7
+N_LIGHTS = 3  # --lights: the N-lights ratio's N
 PROMISED_RATIOS = ("final_refinement_speedup_over_reference", "bake_over_reference",
                    "edit_with_n_lights_over_one_light", "shading_samples_per_covered_pixel",
                    "ifb_entries_per_hit", "unique_channels_per_dynamic",
@@ -30,9 +58,8 @@ PROMISED_RATIOS = ("final_refinement_speedup_over_reference", "bake_over_referen
 
 
 @pytest.fixture(scope="module")
-def bench_report(tmp_path_factory):
-    """The bench of a tiny stage over a 2 x 1 x 2 grid (samples x shading
-    rate x shadow-map size), with the plot."""
+def tiny_stage(tmp_path_factory):
+    """A card casting a shadow on the ground, lit by a key and seven fills."""
     folder = tmp_path_factory.mktemp("bench")
     path = folder / "tiny.usda"
     stage = new_stage(path)
@@ -40,13 +67,24 @@ def bench_report(tmp_path_factory):
     grey = lambert_material(stage, "/World/Looks/Grey")
     add_quad(stage, "/World/Ground", 3.0, material=grey)
     add_quad(stage, "/World/Card", 0.5, z=0.8, material=grey)
-    add_light(stage, "sphere", "/World/Lights/Key", translate=(0.5, 0.3, 2.5), radius=0.3,
-              intensity=20.0)
+    add_light(stage, "sphere", KEY, translate=(0.5, 0.3, 2.5), radius=0.3, intensity=20.0)
+    for i in range(FILLS):
+        add_light(stage, "sphere", f"/World/Lights/Fill{i}",
+                  translate=(-0.5 - 0.3 * i, -0.4, 2.0), radius=0.2, intensity=5.0)
     stage.GetRootLayer().Save()
+    return path
+
+
+@pytest.fixture(scope="module")
+def bench_report(tiny_stage):
+    """The bench of the tiny stage over a 2 x 1 x 2 grid (samples x shading
+    rate x shadow-map size), with the plot; three timed edits per cell, so
+    each cell's latency is a median one slow edit cannot move."""
+    folder = tiny_stage.parent
     plot = folder / "pareto.png"
-    argv = ["bench", str(path), "--out", str(folder / "out"), "--samples", "1,2",
-            "--shading-rate", "1", "--shadow-map", "32,64", "--edits", "2", "--lights", "3",
-            "--drift-edits", "20", "--plot", str(plot), "--json"]
+    argv = ["bench", str(tiny_stage), "--out", str(folder / "out"), "--samples", "1,2",
+            "--shading-rate", "1", "--shadow-map", "32,64", "--edits", "3",
+            "--lights", str(N_LIGHTS), "--drift-edits", "20", "--plot", str(plot), "--json"]
     return argv, plot
 
 
@@ -93,6 +131,127 @@ def test_every_cell_of_the_grid_has_its_time_and_error(report):
                     "max_abs_error_percent", "relative_mse", "fraction_over_1_255"):
             assert math.isfinite(row[key]) and row[key] >= 0, (key, row)
         assert row["mean_abs_error_percent"] <= row["max_abs_error_percent"]
+
+
+def levels_by_cell(rows: list[dict]) -> dict[tuple, dict[str, dict]]:
+    """The rows of each cell (samples, shading rate, shadow map, light
+    cache), by level."""
+    cells: dict[tuple, dict[str, dict]] = {}
+    for r in rows:
+        key = (r["samples"], r["shading_rate"], r["shadow_map"], r["light_cache"])
+        cells.setdefault(key, {})[r["level"]] = r
+    return cells
+
+
+def test_the_final_refinement_is_no_less_accurate_than_the_coarse_level(report):
+    """Refinement trades time for accuracy: the final level shades every
+    IFB entry, the coarse one a shading sample per 4x4 pixels without
+    shadow maps, so in every cell the final image is at least as close to
+    the reference.  The errors are deterministic (seeded samples, one
+    reference image), so the comparison is exact, no tolerance."""
+    for cell, levels in levels_by_cell(report["rows"]).items():
+        final, coarse = levels["final"], levels["coarse"]
+        assert final["mean_abs_error_percent"] <= coarse["mean_abs_error_percent"], cell
+        assert final["relative_mse"] <= coarse["relative_mse"], cell
+
+
+def test_the_light_cache_costs_no_accuracy(report):
+    """The cache is a free trade: each level's error with it equals its
+    error shaded from nothing, up to the cache's float32 rounding - at most
+    2^-12 of a pixel by its drift bound, so within `ERROR_TIE` (1e-3,
+    relative), the tolerance the Pareto front already treats as equal."""
+    cells = levels_by_cell(report["rows"])
+    for (samples, rate, size, cached), levels in cells.items():
+        if not cached:
+            continue
+        fresh = cells[(samples, rate, size, False)]
+        for level in LEVEL_NAMES:
+            assert levels[level]["mean_abs_error_percent"] == pytest.approx(
+                fresh[level]["mean_abs_error_percent"], rel=ERROR_TIE), (samples, size, level)
+
+
+def test_the_light_cache_makes_an_edit_faster_in_wall_time(report):
+    """Cache-on latency <= cache-off, in seconds: the bench's median (over
+    the cells) of each cell's median uncached over median cached final-level
+    edit must be at least 1.  The margin is in the stage: at the final level
+    a cached edit runs one shading pass where an uncached one runs nine (the
+    eight lights and the light-independent term) besides the same resolve
+    and read-back.  The speed-up measured 4-6x on the 2-core development
+    machine and still 2.9-5.8x with two CPU-bound processes beside the run:
+    a working cache fails only if noise slows its median about three times
+    more than the uncached one's (run-to-run noise of a median there is
+    +-30%, README), while a harness that timed the two paths the wrong way
+    round reports about 0.1-0.2."""
+    assert report["ratios"]["light_cache_speedup_final"] >= 1.0
+
+
+EDITS = 3  # edits per work measurement (after the bench's own warm-up edit)
+
+
+def samples_in_one_pass(graph, level: str, shader_of) -> int:
+    """Shading samples one pass over ``level`` runs: the level's samples in
+    every block ``shader_of`` (block -> shader or None) has a shader for."""
+    rows = graph.levels[level].rows
+    return sum(count for block, (_, count, _) in zip(graph.blocks, rows)
+               if shader_of(block) is not None)
+
+
+@pytest.fixture(scope="module")
+def work(tiny_stage):
+    """The bench's own edit measurements on the tiny stage's S1 bake, with
+    the clock they read (``time.perf_counter`` in the bench and in
+    `preview_command.timed_levels`) counting the shading samples the graph
+    has run instead of seconds: each "seconds" they return is then the work
+    of the edit, exactly.  Beside them, that work derived from the graph's
+    levels: one pass of the edited light, and a level shaded from nothing
+    (the light-independent term and one pass of every light)."""
+    diagnostics = Diagnostics()
+    args = bench._shot_args(str(tiny_stage), RESOLUTION, 1, 1.0)
+    scene = _sync_shot(str(tiny_stage), args, diagnostics, Progress(enabled=False))
+    baked, _ = bake_shot(scene, bake_settings(args), diagnostics)
+    with PreviewSession(scene, baked, diagnostics=diagnostics, shadows=True) as session, \
+            pytest.MonkeyPatch.context() as patch:
+        graph = session.graph
+        counter = SimpleNamespace(perf_counter=lambda: float(graph.samples_shaded))
+        for module in (bench, preview_command):
+            patch.setattr(module, "time", counter)
+        key = graph.lights[KEY]
+        one_light = {level: samples_in_one_pass(graph, level, lambda b: key.shaders.get(
+            b.material)) for level in LEVEL_NAMES}
+        from_nothing = {level: samples_in_one_pass(graph, level, lambda b: b.ambient) + sum(
+            samples_in_one_pass(graph, level, lambda b, li=li: li.shaders.get(b.material))
+            for li in graph.lights.values()) for level in LEVEL_NAMES}
+        measured = {"cached": bench.cached_edit_seconds(session, KEY, EDITS),
+                    "uncached": bench.uncached_edit_seconds(session, KEY, EDITS),
+                    # Last: it removes the other lights from the session.
+                    "many": bench.many_lights_ratio(session, KEY, N_LIGHTS, EDITS)}
+    return {"one_light": one_light, "from_nothing": from_nothing, "lights": len(scene.lights),
+            **measured}
+
+
+def test_with_the_light_cache_an_edit_shades_the_edited_light_alone(work):
+    """What the bench times as cache-on does the work of one pass of the
+    edited light per level; cache-off, every light's and the
+    light-independent term's (nine passes here): cache-on <= cache-off."""
+    assert work["lights"] == 1 + FILLS
+    for level in LEVEL_NAMES:
+        assert work["cached"][level] == work["one_light"][level] > 0, level
+        assert work["uncached"][level] == work["from_nothing"][level], level
+        assert work["cached"][level] < work["uncached"][level], level
+
+
+def test_an_edit_with_n_lights_costs_what_an_edit_with_one_light_does(work):
+    """The N-lights ratio is within the stated bound
+    (`MANY_LIGHTS_TARGET_RATIO`, 1.3x): counted in work it is exactly 1,
+    since with the cache an edit re-shades the edited light alone however
+    many others the session holds.  (In seconds, on this 16x12 stage, the
+    edit's ~3 ms are mostly fixed per-pass costs and scheduler noise of the
+    same size, so the time ratio is reported, not asserted.)"""
+    many = work["many"]
+    assert many["lights"] == N_LIGHTS
+    assert many["one_light_final_seconds"] == work["one_light"]["final"]
+    assert many["many_lights_final_seconds"] == work["one_light"]["final"]
+    assert many["ratio"] == 1.0 <= MANY_LIGHTS_TARGET_RATIO
 
 
 def test_the_pareto_front_is_the_cells_no_other_cell_beats(report):
