@@ -448,7 +448,8 @@ def test_the_shadow_edges_on_the_ground_are_where_the_ray_traced_ones_are(pillar
             assert abs(m - t) <= tolerance, (name, (x, y), "mapped", m, "traced", t, tolerance)
 
 
-@pytest.mark.xfail(strict=True, reason="shadow acne: the lookup's bias is a constant two texels of depth, "
+@pytest.mark.xfail(strict=True,
+                   reason="shadow acne: the lookup's bias is a constant two texels of depth, "
                           "while a receiver lit at 30 degrees changes by cot 30 = 1.7 texels of "
                           "depth per texel and the filter's taps land up to two texels away; "
                           "measured: 16% of this lit ground below 0.99, darkest 0.86 (a bias "
