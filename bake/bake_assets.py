@@ -41,15 +41,27 @@ Writes are atomic (write aside, then rename): the files go into a fresh
 layer replaced (written aside, ``os.replace``), and only then are folders it
 no longer references removed.  A crash at any point leaves the previous
 layer and the folder it references intact; a killed writer's ``.tmp-*``
-folder is never referenced, so readers ignore it, and the next write sweeps
-it.  Writers of one shot serialize on a lock file; several bakes (cameras,
-settings) share one layer and folder and writing one never touches the
-others.  Readers verify every asset against its recorded hash, and never
-hand out a stale bake without being told (`open_fresh_bake`).
+folder and temporary layer file are never referenced, so readers ignore
+them, and the next write sweeps them (`atomic_files`).  A full disk is one
+error naming the file ("no space left on device").  Writers of one shot
+serialize on a lock file; several bakes (cameras, settings, frames) share
+one layer and folder and writing one never touches the others, except that
+a layer keeps the `MAX_BAKES` most recently written: writing one more
+removes the oldest, with its folder.
+
+Nothing a layer says is trusted unchecked.  The bake prim's own values -
+settings, camera, frame, render origin, exposure scale, tables, input and
+asset hashes - are covered by ``lightspeed.recordHash``; every asset file by
+its content hash; every asset path must resolve inside the bake's own
+folder.  A reader opens a bake with one read of the layer (`load_fresh_bake`):
+the record it checks fresh is the record whose assets it reads and verifies,
+so a bake re-written by another process meanwhile is either read whole or
+reported, and any failed check makes the bake stale (re-baked), never used.
 """
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import json
 import math
@@ -57,8 +69,9 @@ import os
 import re
 import shutil
 import tempfile
+import time
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -66,6 +79,8 @@ from lightspeed.specialize.channel_layout import Channel, ChannelLayout
 from lightspeed.specialize.diagnostics import LightspeedError
 from lightspeed.specialize.ir import TYPES_BY_NAME
 
+from .atomic_files import atomic_write, current_umask, disk_full, fsync_dir, fsync_file, \
+    write_bytes
 from .deep_framebuffer import DeepFramebuffer, DeepFramebufferBlock
 from .indirect_framebuffer import IndirectFramebuffer
 from .input_hashes import BAKE_FORMAT_VERSION
@@ -85,6 +100,10 @@ ROOT = "/Lightspeed"
 BAKES = "/Lightspeed/Bakes"
 # The steps of `write_bake`, in order; ``_fail_after`` names one.
 WRITE_STEPS = ("dfb", "ifb", "shadow", "glsl", "graph", "folder", "layer")
+# Bakes one layer keeps: writing one more removes the least recently written.
+MAX_BAKES = 8
+# How often a reader re-reads a layer that was re-written while it read.
+READ_ATTEMPTS = 4
 
 _NS = "lightspeed:"
 _TOKEN_CHARS = 12
@@ -114,12 +133,24 @@ class BakeInfo:
 class BakeStatus:
     """Whether a bake matches the current inputs (DESIGN.md section 3.5: a
     stale bake is detected, never silently used).  ``changed`` lists the
-    input names whose hash differs, was added or was removed."""
+    input names whose hash differs, was added or was removed; ``problem``
+    says why a bake whose inputs match cannot be used (corrupt or edited
+    files, a record changed by hand, an asset outside its folder, a re-write
+    by another process under way) - such a bake is stale too."""
 
     name: str | None
     fresh: bool
     changed: list[str] = field(default_factory=list)
     missing: bool = False
+    problem: str = ""
+
+    def reason(self) -> str:
+        """Why the bake is not fresh, in words."""
+        if self.missing:
+            return "missing"
+        if self.problem:
+            return self.problem
+        return "stale: changed inputs: " + ", ".join(self.changed)
 
 
 # --------------------------------------------------------------------------
@@ -178,30 +209,39 @@ def _write_locked(bake: ShotBake, layer_path: str, folder: str,
     try:
         temp = tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{stem}-", dir=folder)
         # mkdtemp's private 0700 would lock the render farm out of the bake.
-        os.chmod(temp, 0o777 & ~_umask())
+        os.chmod(temp, 0o777 & ~current_umask())
         files = _write_assets(bake, temp, fail_after)
         for rel in files:  # on disk before the rename makes the folder count
-            _fsync_file(os.path.join(temp, rel))
+            fsync_file(os.path.join(temp, rel))
         asset_hashes = {rel: _sha256_file(os.path.join(temp, rel)) for rel in files}
         token = hashlib.sha256("".join(f"{rel}\0{h}\n" for rel, h in sorted(asset_hashes.items()))
                                .encode()).hexdigest()[:_TOKEN_CHARS]
         final_name = f"{stem}.{token}"
         final = os.path.join(folder, final_name)
-        if os.path.isdir(final):
+        if os.path.isdir(final) and _folder_matches(final, asset_hashes):
             # The same content is already there, complete: only finished
             # folders ever get a versioned name.
             shutil.rmtree(temp)
         else:
+            if os.path.isdir(final):
+                # Damaged since it was written (why it is baked again): moved
+                # aside under the lock, then removed.
+                damaged = tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}damaged-", dir=folder)
+                os.rename(final, damaged)
+                shutil.rmtree(damaged, ignore_errors=True)
             os.rename(temp, final)
             created_final = True
-            _fsync_dir(folder)
+            fsync_dir(folder)
         temp = None
         _checkpoint("folder", fail_after)
         _author_bake(layer, bake, layer_path, final_name, files, asset_hashes)
-        _atomic_write(layer_path, lambda path: _export(layer, path))
+        # USD writes the text; Python writes the file, so a full disk is
+        # one named error, not USD's diagnostics on stderr.
+        text = layer.ExportToString().encode("utf-8")
+        atomic_write(layer_path, lambda path: write_bytes(path, text), what="the bake layer")
         committed = True
         _checkpoint("layer", fail_after)
-        _remove_superseded(folder, stem, _referenced_folders(layer))
+        _remove_unreferenced(folder, _referenced_folders(layer))
     except BaseException as exc:
         if temp is not None:
             shutil.rmtree(temp, ignore_errors=True)
@@ -213,8 +253,9 @@ def _write_locked(bake: ShotBake, layer_path: str, folder: str,
             failed = exc.filename if isinstance(exc.filename, str) else folder
             where = folder if failed.startswith(folder + os.sep) or failed == folder \
                 else layer_path
-            raise LightspeedError(f"cannot write the bake: {exc.strerror or exc}",
-                                  where=where) from None
+            reason = "no space left on device" if exc.errno in (errno.ENOSPC, errno.EDQUOT) \
+                else exc.strerror or str(exc)
+            raise LightspeedError(f"cannot write the bake: {reason}", where=where) from None
         raise
     return [layer_path] + [os.path.join(final, rel) for rel in files]
 
@@ -231,10 +272,10 @@ def _write_assets(bake: ShotBake, folder: str, fail_after: str | None) -> list[s
     for rel, source in _glsl_files(bake.shaders).values():
         path = os.path.join(folder, rel)
         os.makedirs(os.path.dirname(path), exist_ok=True)
-        _write_bytes(path, source.encode("utf-8"))
+        write_bytes(path, source.encode("utf-8"))
         glsl.append(rel)
     _checkpoint("glsl", fail_after)
-    _write_bytes(os.path.join(folder, GRAPH_FILE), _dumps(bake.graph, tagged=True).encode())
+    write_bytes(os.path.join(folder, GRAPH_FILE), _dumps(bake.graph, tagged=True).encode())
     _checkpoint("graph", fail_after)
     return [DFB_FILE, IFB_FILE, SHADOW_FILE, GRAPH_FILE] + glsl
 
@@ -555,7 +596,8 @@ def _write_exr(parts: list, path: str) -> None:
     try:
         OpenEXR.File(parts).write(path)
     except RuntimeError as exc:  # the binding's I/O errors (disk full, permissions)
-        raise LightspeedError(f"cannot write the bake asset: {exc}", where=path) from None
+        reason = "no space left on device" if disk_full(os.path.dirname(path)) else str(exc)
+        raise LightspeedError(f"cannot write the bake asset: {reason}", where=path) from None
 
 
 def _read_exr(path: str) -> list[tuple[str, dict, dict[str, np.ndarray]]]:
@@ -710,11 +752,6 @@ def _open_layer(layer_path: str):
     return layer
 
 
-def _export(layer, path: str) -> None:
-    if not layer.Export(path):
-        raise OSError(f"USD could not write {path}")
-
-
 def _scope(layer, path: str):
     from pxr import Sdf
 
@@ -758,6 +795,7 @@ def _author_bake(layer, bake: ShotBake, layer_path: str, folder_name: str,
     for existing in list(bakes.nameChildren.values()):
         if _spec_value(existing, "name") == bake.name:
             del bakes.nameChildren[existing.name]
+    _prune(bakes, MAX_BAKES - 1)
     spec = Sdf.PrimSpec(bakes, _prim_name(bake.name), Sdf.SpecifierDef, "Scope")
     T = Sdf.ValueTypeNames
 
@@ -771,7 +809,9 @@ def _author_bake(layer, bake: ShotBake, layer_path: str, folder_name: str,
     settings = bake.settings
     attr("name", T.String, bake.name)
     attr("formatVersion", T.Int, BAKE_FORMAT_VERSION)
-    attr("stagePath", T.String, bake.stage_path)
+    # Relative to the layer, like the assets: a moved shot keeps its bake.
+    attr("stagePath", T.String, _relative_to(bake.stage_path, os.path.dirname(layer_path)))
+    attr("writtenAt", T.Double, time.time())
     attr("cameraPath", T.String, bake.camera_path)
     if Sdf.Path.IsValidPathString(bake.camera_path) and Sdf.Path(bake.camera_path).IsPrimPath():
         rel = Sdf.RelationshipSpec(spec, _NS + "camera", custom=True)
@@ -808,8 +848,56 @@ def _author_bake(layer, bake: ShotBake, layer_path: str, folder_name: str,
         {block.material: _layout_to_json(block.layout) for block in bake.dfb.blocks}))
     attr("lightVariants", T.String, json.dumps(bake.light_variants))
     attr("stats", T.String, _dumps(bake.stats, tagged=True))
-    spec.customData = {"lightspeed": {"inputHashes": dict(bake.input_hashes),
-                                      "assetHashes": dict(asset_hashes)}}
+    hashes = {"inputHashes": dict(bake.input_hashes), "assetHashes": dict(asset_hashes)}
+    spec.customData = {"lightspeed": hashes}
+    spec.customData = {"lightspeed": {**hashes, "recordHash": _record_hash(spec)}}
+
+
+def _prune(bakes, keep: int) -> None:
+    """Leave at most ``keep`` bakes under ``bakes``: the most recently
+    written (their folders go once the new layer is in place)."""
+    specs = sorted(bakes.nameChildren.values(),
+                   key=lambda spec: float(_spec_value(spec, "writtenAt", 0.0) or 0.0))
+    for spec in specs[:max(0, len(specs) - keep)]:
+        del bakes.nameChildren[spec.name]
+
+
+def _relative_to(path: str, directory: str) -> str:
+    if not path or not os.path.isabs(path):
+        return path
+    return os.path.relpath(path, directory).replace(os.sep, "/")
+
+
+def _record_hash(spec) -> str:
+    """SHA-256 of every value the bake prim holds - its attributes, the
+    camera relationship, the input and asset hashes - in a canonical
+    encoding: a layer edited by hand (an exposure scale, a render origin,
+    a setting, an asset path) no longer matches it."""
+    attributes = [[name, str(a.typeName), _canonical(a.default)]
+                  for name, a in sorted(spec.attributes.items())]
+    relationships = [[name, [str(p) for p in r.targetPathList.explicitItems]]
+                     for name, r in sorted(spec.relationships.items())]
+    data = dict(dict(spec.customData).get("lightspeed", {}))
+    hashes = {key: sorted((str(k), str(v)) for k, v in dict(data.get(key, {})).items())
+              for key in ("inputHashes", "assetHashes")}
+    record = json.dumps([spec.name, attributes, relationships, hashes], separators=(",", ":"))
+    return hashlib.sha256(record.encode("utf-8")).hexdigest()
+
+
+def _canonical(value: Any) -> Any:
+    """A USD value as JSON that round-trips it exactly (floats by hex)."""
+    from pxr import Sdf
+
+    if isinstance(value, Sdf.AssetPath):
+        return ["asset", value.path]
+    if isinstance(value, bool) or value is None or isinstance(value, (int, str)):
+        return value
+    if isinstance(value, float):
+        return ["float", value.hex()]
+    try:
+        return [_canonical(v) for v in value]  # Gf vectors, Vt arrays
+    except TypeError:
+        return ["repr", repr(value)]
 
 
 def _spec_value(spec, name: str, default: Any = None) -> Any:
@@ -858,8 +946,8 @@ def _info(spec, layer_path: str) -> BakeInfo:
     try:
         return _info_unchecked(spec, layer_path)
     except (TypeError, ValueError) as exc:  # a hand-edited layer
-        raise LightspeedError(f"bake prim has invalid settings ({exc}); re-bake",
-                              where=f"{layer_path}:{spec.path}") from None
+        raise _Unusable(f"bake prim has invalid settings ({exc}); re-bake",
+                        where=f"{layer_path}:{spec.path}") from None
 
 
 def _info_unchecked(spec, layer_path: str) -> BakeInfo:
@@ -876,12 +964,16 @@ def _info_unchecked(spec, layer_path: str) -> BakeInfo:
         shading_rate=float(_required(spec, layer_path, "settings:shadingRate")),
         editable=tuple(str(g) for g in _required(spec, layer_path, "settings:editable")))
     width, height = _required(spec, layer_path, "resolution")
+    stage = str(_required(spec, layer_path, "stagePath"))
+    folder = str(_required(spec, layer_path, "folder"))
+    if folder in ("", ".", "..") or os.path.basename(folder) != folder or "\\" in folder:
+        raise ValueError(f"the bake folder {folder!r} is not a folder of {layer_path}'s own")
     return BakeInfo(name=_required(spec, layer_path, "name"),
                     camera_path=_required(spec, layer_path, "cameraPath"),
-                    stage_path=_required(spec, layer_path, "stagePath"),
+                    stage_path=os.path.normpath(os.path.join(os.path.dirname(layer_path), stage)),
                     frame=float(_required(spec, layer_path, "frame")),
                     width=int(width), height=int(height), settings=settings,
-                    folder=os.path.dirname(_asset_path(spec, layer_path, "assets:dfb")))
+                    folder=os.path.join(bake_folder_path(layer_path), folder))
 
 
 def _asset_path(spec, layer_path: str, attr_name: str) -> str:
@@ -891,18 +983,37 @@ def _asset_path(spec, layer_path: str, attr_name: str) -> str:
     return os.path.normpath(os.path.join(os.path.dirname(layer_path), rel))
 
 
+def _inside(path: str, folder: str, layer_path: str, spec) -> str:
+    """``path`` when it resolves (links followed) inside ``folder``: a layer
+    never makes a reader open a file outside its own bake's folder."""
+    real, root = os.path.realpath(path), os.path.realpath(folder)
+    if os.path.commonpath([real, root]) != root or real == root:
+        raise _Unusable(f"the bake names the asset {path}, outside its bake folder {folder}; "
+                        "refused (re-bake)", where=f"{layer_path}:{spec.path}")
+    return path
+
+
 def _input_hashes(spec) -> dict[str, str]:
     data = dict(spec.customData).get("lightspeed", {})
     return {str(k): str(v) for k, v in dict(data.get("inputHashes", {})).items()}
+
+
+def _recorded(spec, key: str) -> Any:
+    return dict(dict(spec.customData).get("lightspeed", {})).get(key)
 
 
 # --------------------------------------------------------------------------
 # Reading
 # --------------------------------------------------------------------------
 
-class _AssetMissing(LightspeedError):
+class _Unusable(LightspeedError):
+    """The stored bake cannot be used as it is - a corrupt or changed asset,
+    a record edited by hand, an asset outside its folder: it is stale."""
+
+
+class _AssetMissing(_Unusable):
     """An asset file the layer references is gone (perhaps swept by a
-    concurrent writer after we read the layer: `read_bake` retries once)."""
+    concurrent writer after we read the layer: readers read the layer again)."""
 
 
 def list_bakes(layer_path: str) -> list[BakeInfo]:
@@ -915,108 +1026,238 @@ def list_bakes(layer_path: str) -> list[BakeInfo]:
 
 
 def read_bake(layer_path: str, name: str | None = None) -> ShotBake:
-    """The bake ``name`` (None: the layer's only bake), assets verified
-    against their recorded hashes.  Does not check freshness: see
-    `open_fresh_bake`."""
+    """The bake ``name`` (None: the layer's only bake), its record and
+    assets verified.  Does not check freshness: see `load_fresh_bake`."""
     layer_path = os.path.abspath(layer_path)
-    try:
+    for attempt in range(READ_ATTEMPTS):
+        layer = _open_layer(layer_path)  # keep it alive: specs do not own their layer
+        spec = _find_bake(layer, layer_path, name)
         try:
-            return _read(layer_path, name)
+            return _read_spec(spec, layer_path)
         except _AssetMissing:
-            # A writer may have replaced the layer and swept the folder we
-            # were reading between our two steps; the new layer is complete.
-            return _read(layer_path, name)
-    except (KeyError, TypeError, ValueError) as exc:  # a hand-edited layer
-        raise LightspeedError(f"bake records in the layer are invalid ({exc!r}); re-bake",
-                              where=layer_path) from None
+            if attempt == READ_ATTEMPTS - 1 or not _rewritten(layer_path, spec, name):
+                raise
+    raise AssertionError("unreachable")
 
 
-def _read(layer_path: str, name: str | None) -> ShotBake:
-    layer = _open_layer(layer_path)  # keep it alive: specs do not own their layer
-    spec = _find_bake(layer, layer_path, name)
-    version = _required(spec, layer_path, "formatVersion")
-    if version != BAKE_FORMAT_VERSION:
-        raise LightspeedError(f"bake format {version} is not this version's "
-                              f"{BAKE_FORMAT_VERSION}; re-bake", where=f"{layer_path}:{spec.path}")
-    info = _info(spec, layer_path)
-    recorded = dict(dict(spec.customData).get("lightspeed", {}).get("assetHashes", {}))
-
-    def asset(path: str) -> str:
-        rel = os.path.relpath(path, info.folder).replace(os.sep, "/")
-        if not os.path.isfile(path):
-            raise _AssetMissing("bake asset file is missing (deleted or moved?); re-bake",
-                                where=path)
-        if rel not in recorded or _sha256_file(path) != recorded[rel]:
-            raise LightspeedError("bake asset file is corrupt or was changed after the bake "
-                                  "(its content hash differs); re-bake", where=path)
-        return path
-
-    def asset_attr(attr_name: str) -> str:
-        return asset(_asset_path(spec, layer_path, attr_name))
-
-    dfb = _read_dfb(asset_attr("assets:dfb"))
-    ifb = _read_ifb(asset_attr("assets:ifb"))
-    shadow = _read_shadow(asset_attr("assets:shadowGeometry"))
-    graph_path = asset_attr("assets:graph")
-    with open(graph_path, "rb") as f:
-        graph = _loads(f.read().decode("utf-8"), graph_path, tagged=True)
-    shaders = {}
-    for key, entry in _loads(_required(spec, layer_path, "shaders"), layer_path).items():
-        glsl = {}
-        for variant, rel in entry["glsl"].items():
-            with open(asset(os.path.join(info.folder, rel)), "rb") as f:
-                glsl[variant] = f.read().decode("utf-8")
-        parameters = {p: (v["uniform"], v["type"]) for p, v in entry["parameters"].items()}
-        shaders[key] = MaterialShaders(entry["material"], glsl, parameters)
-    origin = np.array(tuple(_required(spec, layer_path, "renderOrigin")), np.float64)
-    return ShotBake(
-        name=info.name, stage_path=info.stage_path, camera_path=info.camera_path,
-        frame=info.frame, width=info.width, height=info.height, settings=info.settings,
-        render_origin=origin, exposure_scale=float(_required(spec, layer_path, "exposureScale")),
-        dfb=dfb, ifb=ifb, shadow_geometry=shadow, shaders=shaders,
-        light_variants={k: list(v) for k, v in
-                        _loads(_required(spec, layer_path, "lightVariants"), layer_path).items()},
-        graph=graph, input_hashes=_input_hashes(spec),
-        stats=_loads(_required(spec, layer_path, "stats"), layer_path, tagged=True))
-
-
-def bake_status(layer_path: str, name: str | None, current_hashes: dict[str, str]) -> BakeStatus:
-    """Compare the bake's recorded input hashes with ``current_hashes``
-    (from `scene_input_hashes`).  Reads the layer only."""
+def bake_status(layer_path: str, name: str | None, current_hashes: dict[str, str], *,
+                verify_assets: bool = True) -> BakeStatus:
+    """Whether the bake ``name`` can be used for ``current_hashes`` (from
+    `scene_input_hashes`): its record intact, its inputs unchanged and - with
+    ``verify_assets`` - every asset file there with its recorded content."""
     layer_path = os.path.abspath(layer_path)
     if not os.path.exists(layer_path):
         return BakeStatus(name, fresh=False, missing=True)
     layer = _open_layer(layer_path)
+    spec, name = _named_spec(layer, layer_path, name)
+    if spec is None:
+        return BakeStatus(name, fresh=False, missing=True)
+    status = _record_status(spec, layer_path, name, current_hashes)
+    if status.fresh and verify_assets:
+        try:
+            info = _info(spec, layer_path)
+            for path in _asset_files(spec, layer_path, info):
+                _verified(path, spec, info)
+        except _Unusable as exc:
+            return BakeStatus(name, fresh=False, problem=str(exc))
+    return status
+
+
+def load_fresh_bake(layer_path: str, name: str | None, current_hashes: dict[str, str]
+                    ) -> tuple[ShotBake | None, BakeStatus]:
+    """The bake ``name``, when it is fresh for ``current_hashes``, with the
+    status that says so; else (None, why not).
+
+    One read of the layer decides: the record checked fresh is the one whose
+    assets are read, each verified against that record's hash, so a bake
+    another process re-writes meanwhile is never mixed with the old one.
+    When its files vanish mid-read (the writer swept the old folder) the
+    layer is read again - up to `READ_ATTEMPTS` times - and the new record
+    is judged afresh: the answer is the bake for these inputs, or a status
+    naming why there is none (stale, corrupt, being re-written)."""
+    layer_path = os.path.abspath(layer_path)
+    last = ""
+    for _attempt in range(READ_ATTEMPTS):
+        if not os.path.exists(layer_path):
+            return None, BakeStatus(name, fresh=False, missing=True)
+        layer = _open_layer(layer_path)
+        spec, found = _named_spec(layer, layer_path, name)
+        if spec is None:
+            return None, BakeStatus(found, fresh=False, missing=True)
+        status = _record_status(spec, layer_path, found, current_hashes)
+        if not status.fresh:
+            return None, status
+        try:
+            bake = _read_spec(spec, layer_path)
+        except _AssetMissing as exc:
+            last = str(exc)
+            if not _rewritten(layer_path, spec, found):
+                return None, BakeStatus(found, fresh=False, problem=last)
+            continue
+        except _Unusable as exc:
+            return None, BakeStatus(found, fresh=False, problem=str(exc))
+        return bake, status
+    return None, BakeStatus(name, fresh=False,
+                            problem=f"the bake is being re-written by another process ({last})")
+
+
+def open_fresh_bake(layer_path: str, name: str | None,
+                    current_hashes: dict[str, str]) -> ShotBake:
+    """`load_fresh_bake`, raising when there is no fresh bake: a missing,
+    stale or unusable bake is an error naming why."""
+    layer_path = os.path.abspath(layer_path)
+    bake, status = load_fresh_bake(layer_path, name, current_hashes)
+    if bake is not None:
+        return bake
+    if status.missing:
+        names = ", ".join(b.name for b in list_bakes(layer_path)) or "none"
+        raise LightspeedError(f"no bake named {name!r} (bakes: {names}); bake the shot",
+                              where=layer_path)
+    if status.problem:
+        raise LightspeedError(f"bake {status.name!r} cannot be used: {status.problem}",
+                              where=layer_path)
+    shown = ", ".join(status.changed[:12])
+    more = f" and {len(status.changed) - 12} more" if len(status.changed) > 12 else ""
+    raise LightspeedError(f"bake {status.name!r} is stale: changed inputs: {shown}{more}; "
+                          "re-bake", where=layer_path)
+
+
+def _named_spec(layer, layer_path: str, name: str | None):
+    """(spec or None, name): ``name`` None picks the layer's only bake."""
     specs = _bake_specs(layer)
     if name is None:
         if len(specs) > 1:
             raise LightspeedError(f"the layer holds {len(specs)} bakes "
                                   f"({', '.join(sorted(specs))}); name one", where=layer_path)
         name = next(iter(specs), None)
-    if name not in specs:
-        return BakeStatus(name, fresh=False, missing=True)
-    recorded = _input_hashes(specs[name])
-    changed = sorted(k for k in set(recorded) | set(current_hashes)
-                     if recorded.get(k) != current_hashes.get(k))
+    return specs.get(name), name
+
+
+def _record_status(spec, layer_path: str, name: str, current: dict[str, str]) -> BakeStatus:
+    """The bake's status from its record alone: intact, of this format,
+    made from ``current`` inputs."""
+    recorded = _input_hashes(spec)
+    if _spec_value(spec, "formatVersion") == BAKE_FORMAT_VERSION and \
+            _recorded(spec, "recordHash") != _record_hash(spec):
+        return BakeStatus(name, fresh=False, problem=(
+            f"{layer_path}:{spec.path}: the bake's record was changed after the bake (its "
+            "values no longer match their hash); re-bake"))
+    changed = sorted(k for k in set(recorded) | set(current) if recorded.get(k) != current.get(k))
     return BakeStatus(name, fresh=not changed, changed=changed)
 
 
-def open_fresh_bake(layer_path: str, name: str | None,
-                    current_hashes: dict[str, str]) -> ShotBake:
-    """`read_bake`, but only when the bake matches ``current_hashes``: a
-    missing or stale bake raises, naming the inputs that changed."""
-    layer_path = os.path.abspath(layer_path)
-    status = bake_status(layer_path, name, current_hashes)
-    if status.missing:
-        names = ", ".join(b.name for b in list_bakes(layer_path)) or "none"
-        raise LightspeedError(f"no bake named {name!r} (bakes: {names}); bake the shot",
-                              where=layer_path)
-    if not status.fresh:
-        shown = ", ".join(status.changed[:12])
-        more = f" and {len(status.changed) - 12} more" if len(status.changed) > 12 else ""
-        raise LightspeedError(f"bake {status.name!r} is stale: changed inputs: {shown}{more}; "
-                              "re-bake", where=layer_path)
-    return read_bake(layer_path, status.name)
+def _rewritten(layer_path: str, spec, name: str | None) -> bool:
+    """Whether the layer on disk now holds another record for ``name``
+    than ``spec`` (a writer replaced it while we read)."""
+    try:
+        layer = _open_layer(layer_path)  # alive while its spec is read
+        now, _ = _named_spec(layer, layer_path, name)
+        return now is not None and _recorded(now, "recordHash") != _recorded(spec, "recordHash")
+    except LightspeedError:
+        return False
+
+
+def _asset_files(spec, layer_path: str, info: BakeInfo) -> list[str]:
+    """Every asset file the bake's record names, each inside its folder."""
+    files = [_asset_path(spec, layer_path, a) for a in
+             ("assets:dfb", "assets:ifb", "assets:shadowGeometry", "assets:graph")]
+    for entry in _shader_entries(spec, layer_path).values():
+        files += [os.path.join(info.folder, rel) for rel in entry["glsl"].values()]
+    return [_inside(path, info.folder, layer_path, spec) for path in files]
+
+
+def _shader_entries(spec, layer_path: str) -> dict:
+    try:
+        entries = _loads(_required(spec, layer_path, "shaders"), layer_path)
+        for entry in entries.values():
+            entry["material"], dict(entry["glsl"]), dict(entry["parameters"])
+        return entries
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise _Unusable(f"bake records in the layer are invalid ({exc!r}); re-bake",
+                        where=layer_path) from None
+
+
+def _verified(path: str, spec, info: BakeInfo) -> str:
+    """``path`` after checking its content against the record's hash."""
+    recorded = dict(_recorded(spec, "assetHashes") or {})
+    rel = os.path.relpath(path, info.folder).replace(os.sep, "/")
+    try:
+        digest = _sha256_file(path)
+    except FileNotFoundError:
+        raise _AssetMissing("bake asset file is missing (deleted or moved?); re-bake",
+                            where=path) from None
+    except OSError as exc:
+        raise _Unusable(f"bake asset file cannot be read ({exc.strerror or exc}); re-bake",
+                        where=path) from None
+    if recorded.get(rel) != digest:
+        raise _Unusable("bake asset file is corrupt or was changed after the bake (its content "
+                        "hash differs); re-bake", where=path)
+    return path
+
+
+def _read_spec(spec, layer_path: str) -> ShotBake:
+    """The bake one layer record describes, every asset verified."""
+    if _recorded(spec, "recordHash") != _record_hash(spec):
+        raise _Unusable("the bake's record in the layer was changed after the bake; re-bake",
+                        where=f"{layer_path}:{spec.path}")
+    version = _required(spec, layer_path, "formatVersion")
+    if version != BAKE_FORMAT_VERSION:
+        raise LightspeedError(f"bake format {version} is not this version's "
+                              f"{BAKE_FORMAT_VERSION}; re-bake", where=f"{layer_path}:{spec.path}")
+    info = _info(spec, layer_path)
+
+    def asset(path: str) -> str:
+        return _verified(_inside(path, info.folder, layer_path, spec), spec, info)
+
+    def asset_attr(attr_name: str) -> str:
+        return asset(_asset_path(spec, layer_path, attr_name))
+
+    try:
+        dfb = _read_dfb(asset_attr("assets:dfb"))
+        ifb = _read_ifb(asset_attr("assets:ifb"))
+        shadow = _read_shadow(asset_attr("assets:shadowGeometry"))
+        graph_path = asset_attr("assets:graph")
+        graph = _loads(_read_text(graph_path), graph_path, tagged=True)
+        shaders = {}
+        for key, entry in _shader_entries(spec, layer_path).items():
+            glsl = {variant: _read_text(asset(os.path.join(info.folder, rel)))
+                    for variant, rel in entry["glsl"].items()}
+            parameters = {p: (v["uniform"], v["type"]) for p, v in entry["parameters"].items()}
+            shaders[key] = MaterialShaders(entry["material"], glsl, parameters)
+        origin = np.array(tuple(_required(spec, layer_path, "renderOrigin")), np.float64)
+        return ShotBake(
+            name=info.name, stage_path=info.stage_path, camera_path=info.camera_path,
+            frame=info.frame, width=info.width, height=info.height, settings=info.settings,
+            render_origin=origin,
+            exposure_scale=float(_required(spec, layer_path, "exposureScale")),
+            dfb=dfb, ifb=ifb, shadow_geometry=shadow, shaders=shaders,
+            light_variants={k: list(v) for k, v in
+                            _loads(_required(spec, layer_path, "lightVariants"),
+                                   layer_path).items()},
+            graph=graph, input_hashes=_input_hashes(spec),
+            stats=_loads(_required(spec, layer_path, "stats"), layer_path, tagged=True))
+    except _Unusable:
+        raise
+    except LightspeedError as exc:  # a decoding failure of a verified file, a bad record
+        if exc.where and exc.where.startswith(info.folder) and not os.path.exists(exc.where):
+            # Verified, then swept by a writer before the decoder opened it.
+            raise _AssetMissing("bake asset file is missing (deleted or moved?); re-bake",
+                                where=exc.where) from None
+        raise _Unusable(exc.message, where=exc.where) from None
+    except (KeyError, TypeError, ValueError) as exc:  # a hand-edited record
+        raise _Unusable(f"bake records in the layer are invalid ({exc!r}); re-bake",
+                        where=layer_path) from None
+
+
+def _read_text(path: str) -> str:
+    try:
+        with open(path, "rb") as f:
+            return f.read().decode("utf-8")
+    except FileNotFoundError:
+        raise _AssetMissing("bake asset file is missing (deleted or moved?); re-bake",
+                            where=path) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise _Unusable(f"bake asset file cannot be read ({exc}); re-bake", where=path) from None
 
 
 # --------------------------------------------------------------------------
@@ -1053,57 +1294,24 @@ def _sweep_temp_folders(folder: str) -> None:
             shutil.rmtree(os.path.join(folder, entry), ignore_errors=True)
 
 
-def _remove_superseded(folder: str, stem: str, referenced: set[str]) -> None:
-    """Remove this bake's older versioned folders (``<stem>.<token>``) that
-    no bake in the new layer references."""
-    pattern = re.compile(rf"{re.escape(stem)}\.[0-9a-f]{{{_TOKEN_CHARS}}}")
-    for entry in os.listdir(folder):
-        if pattern.fullmatch(entry) and entry not in referenced:
-            shutil.rmtree(os.path.join(folder, entry), ignore_errors=True)
-
-
-def _write_bytes(path: str, data: bytes) -> None:
-    with open(path, "wb") as f:
-        f.write(data)
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def _atomic_write(path: str, write: Callable[[str], None]) -> None:
-    """``write(temp)`` beside ``path``, flushed to disk, then renamed onto
-    it: readers see the old file or the new one, never a partial one."""
-    directory = os.path.dirname(path)
-    fd, temp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.",
-                                suffix=os.path.splitext(path)[1], dir=directory)
-    os.close(fd)
+def _folder_matches(folder: str, asset_hashes: dict[str, str]) -> bool:
+    """Whether ``folder`` holds exactly these files with these contents."""
     try:
-        os.chmod(temp, 0o666 & ~_umask())  # as a plain open() would create it
-        write(temp)
-        _fsync_file(temp)
-        os.replace(temp, path)
-        _fsync_dir(directory)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(temp)
-        raise
+        return all(_sha256_file(os.path.join(folder, rel)) == digest
+                   for rel, digest in asset_hashes.items())
+    except OSError:
+        return False
 
 
-def _fsync_file(path: str) -> None:
-    with open(path, "rb+") as f:
-        os.fsync(f.fileno())
-
-
-def _fsync_dir(path: str) -> None:
-    with contextlib.suppress(OSError):  # not every platform can open a folder
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+def _remove_unreferenced(folder: str, referenced: set[str]) -> None:
+    """Remove the versioned bake folders (``<stem>.<token>``) no bake in
+    the new layer references: superseded versions and pruned bakes."""
+    pattern = re.compile(rf".+\.[0-9a-f]{{{_TOKEN_CHARS}}}")
+    for entry in os.listdir(folder):
+        path = os.path.join(folder, entry)
+        if pattern.fullmatch(entry) and entry not in referenced and os.path.isdir(path) \
+                and not os.path.islink(path):
+            shutil.rmtree(path, ignore_errors=True)
 
 
 def _sha256_file(path: str) -> str:

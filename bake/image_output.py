@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import os
 import re
-import tempfile
 import warnings
 from typing import Iterable
 
@@ -25,29 +24,10 @@ import numpy as np
 
 from lightspeed.specialize.diagnostics import Diagnostics, InputError
 
+from .atomic_files import atomic_write  # noqa: F401 - the writers' entry point
 from .reference_render import RenderResult
 
 RENDERING_COLOR_SPACE = "lin_rec709_scene"
-
-
-def atomic_write(path: str, write) -> None:
-    """Call ``write(temp_path)`` and rename the result onto ``path``."""
-    directory = os.path.dirname(os.path.abspath(path)) or "."
-    os.makedirs(directory, exist_ok=True)
-    suffix = os.path.splitext(path)[1]
-    fd, temp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=suffix, dir=directory)
-    os.close(fd)
-    try:
-        # mkstemp's private 0600 would hide the render from everyone else.
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(temp, 0o666 & ~mask)
-        write(temp)
-        os.replace(temp, path)
-    except BaseException:
-        if os.path.exists(temp):
-            os.unlink(temp)
-        raise
 
 
 def light_part_names(paths: Iterable[str]) -> dict[str, str]:

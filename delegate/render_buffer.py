@@ -11,13 +11,12 @@ groups sum to ``color`` (paper 5.3's per-light cache made visible).
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from lightspeed.bake.atomic_files import atomic_write
 from lightspeed.specialize.diagnostics import LightspeedError
 
 COLOR, DEPTH, PRIM_ID, NORMAL = "color", "depth", "primId", "normal"
@@ -136,15 +135,9 @@ class RenderBuffer:
             pixels = np.maximum(pixels, 0).astype(np.uint32)
         channels = {n: np.ascontiguousarray(pixels[..., i]) for i, n in enumerate(names)}
         header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-        folder = os.path.dirname(os.path.abspath(path))
-        handle, temp = tempfile.mkstemp(suffix=".exr", dir=folder)
-        os.close(handle)
-        try:
+        def write(temp: str) -> None:
             with OpenEXR.File(header, channels) as f:
                 f.write(temp)
-            os.replace(temp, path)
-        except BaseException:
-            if os.path.exists(temp):
-                os.unlink(temp)
-            raise
+
+        atomic_write(path, write, what=f"the {self.name} AOV")
         return path

@@ -41,6 +41,8 @@ import OpenEXR
 from PIL import Image
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux, UsdRender, UsdShade, Vt
 
+from lightspeed.bake.atomic_files import atomic_write
+
 __all__ = [
     "DEMO_VERSION",
     "SHOT_FILE",
@@ -110,27 +112,11 @@ _INPUT_TYPES = {
 # Atomic file writing
 
 
-def _fsync(path: Path) -> None:
-    with open(path, "rb") as f:
-        os.fsync(f.fileno())
-
-
 def write_atomically(path: Path, write: Callable[[Path], None]) -> None:
-    """Call ``write(tmp)`` on a temporary name beside `path`, then rename.
-
-    The rename is atomic on POSIX and Windows, so readers see either the old
-    file or the complete new one.  On any failure (including
-    KeyboardInterrupt) the temporary file is removed and the old file stays.
-    """
-    # Keep the real extension last: some writers pick the format from it.
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
-    try:
-        write(tmp)
-        _fsync(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    """Call ``write(tmp)`` on a temporary name beside `path`, then rename
+    (`atomic_files.atomic_write`: readers see the old file or the whole new
+    one; a killed writer's temporary file is swept by the next)."""
+    atomic_write(str(path), lambda temp: write(Path(temp)))
 
 
 def write_png(path: Path, pixels: np.ndarray) -> None:

@@ -478,7 +478,7 @@ def test_a_failing_disk_mid_write_is_reported_and_keeps_the_previous_bake(tmp_pa
         raise OSError(28, "No space left on device", source)
 
     monkeypatch.setattr(bake_assets.os, "rename", rename)
-    with pytest.raises(LightspeedError, match="No space left") as error:
+    with pytest.raises(LightspeedError, match="no space left on device") as error:
         write_bake(synthetic_bake(path, seed=2))
     assert error.value.where == bake_folder_path(bake_layer_path(path))
     monkeypatch.undo()

@@ -19,6 +19,7 @@ from PIL import Image
 from pxr import Gf, Usd, UsdGeom, UsdLux, UsdRender, UsdShade, UsdValidation
 
 from lightspeed import demo_stage
+from lightspeed.specialize.diagnostics import LightspeedError
 
 CONCRETE_LIGHT_TYPES = (
     UsdLux.SphereLight,
@@ -530,10 +531,14 @@ def test_two_builds_are_byte_identical(shot: Path, tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(
-    ("failing_file", "error"), [("shot.usda", OSError), ("oak_planks.png", KeyboardInterrupt)]
+    ("failing_file", "error", "raised"),
+    # A failing disk is one error naming the file; an interrupt stays one.
+    [("shot.usda", OSError, LightspeedError),
+     ("oak_planks.png", KeyboardInterrupt, KeyboardInterrupt)]
 )
 def test_interrupted_rebuild_leaves_the_previous_files_intact(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, failing_file: str, error: type[BaseException]
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, failing_file: str, error: type[BaseException],
+    raised: type[BaseException],
 ) -> None:
     out = tmp_path / "shot"
     shot = demo_stage.build_demo_stage(out)
@@ -553,7 +558,7 @@ def test_interrupted_rebuild_leaves_the_previous_files_intact(
         real_replace(src, dst)
 
     monkeypatch.setattr(os, "replace", interrupted_replace)
-    with pytest.raises(error):
+    with pytest.raises(raised):
         demo_stage.build_demo_stage(out)
 
     after = all_files(out)
