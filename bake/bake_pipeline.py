@@ -34,12 +34,14 @@ from lightspeed.specialize.interpreter import LightInstance, run_program
 from lightspeed.specialize.ir import VECTOR
 from lightspeed.specialize.light_shaders import LightProgram
 from lightspeed.specialize.shading_points import ShadingPoints, ShadingServices
-from lightspeed.specialize.specializer import SpecializedProgram, matching_parameters, specialize
+from lightspeed.specialize.specializer import SpecializedProgram, check_editable_globs, specialize
 from lightspeed.specialize.usdshade_frontend import MaterialPrograms
 
 from .deep_framebuffer import BACKGROUND, DeepFramebuffer, DeepFramebufferBlock
 from .hit_shading import HitShading
 from .indirect_framebuffer import CulledSamples, build_indirect_framebuffer
+from .input_hashes import content_hash
+from .memory_estimate import check_bake_memory
 from .ray_tracer import RayTracer
 from .reference_render import _install_shadow_queries
 from .scene import Scene
@@ -53,6 +55,7 @@ from .visibility import HitLists
 
 SHADING_BATCH = 131072
 GRAPH_FORMAT = 1
+BAKE_ID_CHARS = 8  # of the identity hash in a bake's name
 
 
 @dataclass
@@ -102,6 +105,7 @@ def bake_shot(scene: Scene, settings: BakeSettings = BakeSettings(),
     if not scene.meshes:
         raise LightspeedError(f"{scene.stage_path}: nothing to bake - the stage has no visible "
                               "geometry (meshes or gprims) for the camera")
+    check_bake_memory(scene, settings)  # refuse, before allocating, what cannot fit
     # Visibility is set up and traced exactly as the reference renderer does it.
     setup = prepare_shot(scene, settings, diagnostics)
     origin, tracer, services = setup.origin, setup.tracer, setup.services
@@ -132,7 +136,8 @@ def bake_shot(scene: Scene, settings: BakeSettings = BakeSettings(),
     footprint = max(settings.shading_rate, 1.0 / settings.samples)
     shading = HitShading(scene, tracer, setup.materials, services, scene.camera, width, height,
                          settings.samples, setup.depth_of_field, footprint=footprint)
-    _warn_unmatched_globs(shading.material_list, settings.editable, diagnostics)
+    check_editable_globs([m.surface for m in shading.material_list], settings.editable,
+                         diagnostics)
     material_bakes = []
     for index, programs in enumerate(shading.material_list):
         ids = np.flatnonzero(kept.material == index)
@@ -173,7 +178,7 @@ def bake_shot(scene: Scene, settings: BakeSettings = BakeSettings(),
     stats = _statistics(hits, grouped, kept, ifb, material_bakes, width, height, timings)
     stats[RECORD_KEY] = bake_record(context)  # what the scene uses (scene_requirements.py)
     bake = ShotBake(
-        name=bake_name(scene.camera.path, settings, (width, height)),
+        name=bake_name(scene, settings, (width, height)),
         stage_path=scene.stage_path, camera_path=scene.camera.path, frame=scene.frame,
         width=width, height=height, settings=settings, render_origin=origin,
         exposure_scale=float(scene.camera.exposure_scale), dfb=dfb, ifb=ifb,
@@ -183,12 +188,28 @@ def bake_shot(scene: Scene, settings: BakeSettings = BakeSettings(),
     return bake, context
 
 
-def bake_name(camera_path: str, settings: BakeSettings, resolution: tuple[int, int]) -> str:
-    """A readable name unique per camera and settings, so bakes of several
-    cameras or settings live side by side."""
-    camera = file_stem(camera_path).replace(".", "_")
+def bake_identity(scene: Scene, settings: BakeSettings, resolution: tuple[int, int]) -> dict:
+    """Everything that makes one bake of a shot another bake: the camera,
+    the image, the frame and its motion times, the material binding purpose
+    and every `BakeSettings` field (samples, seed, light samples, filter and
+    its width, opacity threshold, depth of field, shading rate, editable
+    globs).  Bakes that differ in any of these live side by side; what the
+    stage says (geometry, materials, textures) is not identity but freshness
+    (`input_hashes`): a change there makes the same bake stale."""
+    return {"camera": scene.camera.path, "resolution": [int(r) for r in resolution],
+            "frame": float(scene.frame),
+            "motion_times": [float(t) for t in scene.motion_times],
+            "material_purpose": scene.material_purpose, "settings": settings.as_dict()}
+
+
+def bake_name(scene: Scene, settings: BakeSettings, resolution: tuple[int, int]) -> str:
+    """A readable name - camera, image size, samples, shading rate - ending
+    in a hash of the whole `bake_identity`, so no two bakes that differ in
+    anything share a name."""
+    camera = file_stem(scene.camera.path).replace(".", "_")
     rate = f"{settings.shading_rate:g}".replace(".", "p")
-    return f"{camera}_{resolution[0]}x{resolution[1]}_s{settings.samples}_r{rate}_seed{settings.seed}"
+    identity = content_hash(bake_identity(scene, settings, resolution))[:BAKE_ID_CHARS]
+    return f"{camera}_{resolution[0]}x{resolution[1]}_s{settings.samples}_r{rate}_{identity}"
 
 
 # ---------------------------------------------------------------- steps
@@ -348,12 +369,6 @@ def _graph_description(scene: Scene, dfb: DeepFramebuffer, variants: list[LightV
     nodes.append({"kind": "resolve", "inputs": [b.material for b in dfb.blocks]})
     nodes.append({"kind": "display", "inputs": ["resolve"]})
     return {"format": GRAPH_FORMAT, "nodes": nodes}
-
-
-def _warn_unmatched_globs(materials: list[MaterialPrograms], editable, diagnostics) -> None:
-    for glob in editable:
-        if not any(matching_parameters(m.surface, [glob]) for m in materials):
-            diagnostics.warn("edit-glob", glob, "matches no material parameter on the stage")
 
 
 def _statistics(hits: HitLists, grouped: ShadingSamples, kept: ShadingSamples, ifb,

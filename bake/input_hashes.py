@@ -11,9 +11,13 @@ silently reused:
                        times, topology, normals, primvars, binding, prim id);
 * ``camera:<path>``    every field of the synced camera;
 * ``material:<path>``  every node and input of a material the meshes bind,
-                       except the *values* of inputs an editable glob matches;
-* ``texture:<path>``   the bytes of every file a static material input names
-                       ("missing" when the file is absent);
+                       except the *values* of inputs an editable glob matches
+                       (an input that reaches opacity is never editable, so
+                       its value always counts: `visibility_parameters`);
+* ``texture:<file>``   the bytes of every file a static material input names
+                       ("missing" when the file is absent, "not-an-image"
+                       when it does not open as an image: nothing but a
+                       texture is ever read into a layer others may share);
 * ``render:settings``  the stage's render settings, the frame, the motion
                        times and the `BakeSettings`;
 * ``format``           the bake-format version (a format change invalidates
@@ -28,6 +32,11 @@ what the preview re-shades.
 Hashes are SHA-256 over a canonical, type-tagged byte stream (arrays by
 dtype, shape and bytes; dictionaries in sorted key order), never Python's
 per-process ``hash``, so they agree across processes and machines.
+
+Files are named relative to the stage's folder (`asset_key`), in the keys and
+inside the material hashes, so a shot moved or copied with its textures and
+bake stays fresh; a texture outside the stage's folder tree keeps its
+absolute path, and is reported (moving the shot without it changes the bake).
 """
 from __future__ import annotations
 
@@ -40,6 +49,10 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from lightspeed.specialize.diagnostics import Diagnostics
+from lightspeed.specialize.specializer import visibility_parameters
+from lightspeed.specialize.usdshade_frontend import lower_material
+
 from .scene import Material, Scene, ShaderInput
 from .shot_bake import BakeSettings
 
@@ -51,17 +64,23 @@ FORMAT_TOKEN = f"lightspeed-bake/{BAKE_FORMAT_VERSION}"
 
 HASH_CHARS = 20  # 80 bits: collisions are not a practical concern
 MISSING = "missing"
+NOT_AN_IMAGE = "not-an-image"
+EXR_MAGIC = b"\x76\x2f\x31\x01"
 
 _CHUNK = 1 << 20
 
 
 def scene_input_hashes(scene: Scene, settings: BakeSettings,
-                       editable_globs: Iterable[str] | None = None) -> dict[str, str]:
+                       editable_globs: Iterable[str] | None = None,
+                       diagnostics: Diagnostics | None = None) -> dict[str, str]:
     """Input name -> content hash for every input the bake of ``scene`` with
     ``settings`` depends on.  ``editable_globs`` (default
     ``settings.editable``) name the material parameters that stay dynamic:
-    their values are left out, so editing them never stales the bake."""
+    their values are left out, so editing them never stales the bake.
+    ``diagnostics`` hears of textures outside the stage's folder or that are
+    not images."""
     globs = tuple(settings.editable if editable_globs is None else editable_globs)
+    root = stage_folder(scene.stage_path)
     hashes: dict[str, str] = {}
     for mesh in scene.meshes:
         hashes[f"mesh:{mesh.path}"] = content_hash(mesh)
@@ -75,10 +94,15 @@ def scene_input_hashes(scene: Scene, settings: BakeSettings,
             # renderer falls back); authoring it later must stale the bake.
             hashes[f"material:{path}"] = MISSING
             continue
-        hashes[f"material:{path}"] = _material_hash(material, globs)
+        hashes[f"material:{path}"] = _material_hash(material, globs, root)
         textures.update(_texture_files(material, globs))
     for file in sorted(textures):
-        hashes[f"texture:{file}"] = file_hash(file)
+        key = asset_key(file, root)
+        if os.path.isabs(key) and diagnostics is not None:
+            diagnostics.warn("asset-outside-stage", file,
+                             f"the texture is outside the stage's folder {root}: a moved or "
+                             "copied shot without it sees its bake as changed")
+        hashes[f"texture:{key}"] = texture_hash(file, diagnostics)
     hashes["render:settings"] = content_hash({
         "render_settings": scene.render_settings,
         "frame": float(scene.frame),
@@ -92,11 +116,66 @@ def scene_input_hashes(scene: Scene, settings: BakeSettings,
     return hashes
 
 
-def is_dynamic(shader_input: ShaderInput, globs: Iterable[str]) -> bool:
+def is_dynamic(shader_input: ShaderInput, globs: Iterable[str],
+               frozen: frozenset[str] = frozenset()) -> bool:
     """Whether an editable-parameter glob matches the input's USD attribute
-    (the same rule the specializer uses to keep a parameter dynamic)."""
-    return bool(shader_input.param_path) and any(
+    and it is not ``frozen`` (reaching visibility) - the rule the specializer
+    uses to keep a parameter dynamic."""
+    return bool(shader_input.param_path) and shader_input.param_path not in frozen and any(
         fnmatch.fnmatchcase(shader_input.param_path, g) for g in globs)
+
+
+def visibility_paths(material: Material) -> frozenset[str]:
+    """The USD attributes of ``material`` that its opacity depends on
+    (`specializer.visibility_parameters` of its lowered surface program):
+    never editable, so always part of its hash."""
+    program = lower_material(material, Diagnostics()).surface
+    return frozenset(program.params[name].path for name in visibility_parameters(program)
+                     if program.params[name].path)
+
+
+def stage_folder(stage_path: str) -> str:
+    """The folder the stage's files are named relative to."""
+    return os.path.dirname(os.path.abspath(stage_path)) if stage_path else os.getcwd()
+
+
+def asset_key(file: str, root: str) -> str:
+    """``file`` relative to the stage folder ``root`` (POSIX separators), or
+    absolute when it lies outside that folder's tree."""
+    file = os.path.abspath(file)
+    try:
+        inside = os.path.commonpath([file, root]) == root
+    except ValueError:  # another drive
+        inside = False
+    return os.path.relpath(file, root).replace(os.sep, "/") if inside else file
+
+
+def texture_hash(path: str, diagnostics: Diagnostics | None = None) -> str:
+    """`file_hash` of a file that opens as an image (its header parses as
+    EXR or as any format Pillow reads); anything else is named, not read:
+    a stage naming ``/etc/shadow`` as a texture gets "not-an-image"."""
+    if not os.path.isfile(path):
+        return MISSING
+    if not _is_image(path):
+        if diagnostics is not None:
+            diagnostics.warn("not-an-image", path, "a texture input names a file that is not an "
+                             "image; it is not read into the bake's hashes (the renderer uses "
+                             "the texture's fallback)")
+        return NOT_AN_IMAGE
+    return file_hash(path)
+
+
+def _is_image(path: str) -> bool:
+    try:
+        with open(path, "rb") as f:
+            if f.read(4) == EXR_MAGIC:
+                return True
+        from PIL import Image
+
+        with Image.open(path) as image:  # reads the header only
+            return bool(image.format)
+    except Exception:  # unreadable, unidentified, truncated header...
+        return False
 
 
 def content_hash(value: Any) -> str:
@@ -118,25 +197,31 @@ def file_hash(path: str) -> str:
     return digest.hexdigest()[:HASH_CHARS]
 
 
-def material_input_hash(material: Material, globs: Iterable[str]) -> str:
+def material_input_hash(material: Material, globs: Iterable[str], stage_path: str) -> str:
     """The ``material:<path>`` hash: a material edit that leaves it equal
     changed editable values only, which the preview re-shades."""
-    return _material_hash(material, tuple(globs))
+    return _material_hash(material, tuple(globs), stage_folder(stage_path))
 
 
-def _material_hash(material: Material, globs: tuple[str, ...]) -> str:
+def _material_hash(material: Material, globs: tuple[str, ...], root: str) -> str:
+    frozen = visibility_paths(material) if globs else frozenset()
     nodes = []
     for node_path in sorted(material.nodes):
         node = material.nodes[node_path]
         inputs = []
         for name in sorted(node.inputs):
             shader_input = node.inputs[name]
-            if is_dynamic(shader_input, globs):
+            if is_dynamic(shader_input, globs, frozen):
                 # The value is a uniform of the dynamic program; only the
                 # structure (that the input exists, its type, what it is
                 # connected to) shapes the bake.
                 inputs.append(("dynamic", shader_input.name, shader_input.type_name,
                                shader_input.connection, shader_input.param_path))
+            elif _is_file(shader_input):
+                # The file by its name relative to the stage; its bytes
+                # are the texture's own hash.
+                inputs.append(("static", dataclasses.replace(
+                    shader_input, value=asset_key(shader_input.value, root))))
             else:
                 inputs.append(("static", shader_input))
         nodes.append((node.path, node.shader_id, tuple(inputs)))
@@ -144,15 +229,17 @@ def _material_hash(material: Material, globs: tuple[str, ...]) -> str:
                          material.displacement, tuple(nodes)))
 
 
+def _is_file(shader_input: ShaderInput) -> bool:
+    return (shader_input.type_name == "asset" and isinstance(shader_input.value, str)
+            and bool(shader_input.value))
+
+
 def _texture_files(material: Material, globs: tuple[str, ...]) -> set[str]:
     """Absolute paths of the files static asset inputs name."""
-    files = set()
-    for node in material.nodes.values():
-        for shader_input in node.inputs.values():
-            if (shader_input.type_name == "asset" and isinstance(shader_input.value, str)
-                    and shader_input.value and not is_dynamic(shader_input, globs)):
-                files.add(os.path.abspath(shader_input.value))
-    return files
+    frozen = visibility_paths(material) if globs else frozenset()
+    return {os.path.abspath(shader_input.value) for node in material.nodes.values()
+            for shader_input in node.inputs.values()
+            if _is_file(shader_input) and not is_dynamic(shader_input, globs, frozen)}
 
 
 def _feed(digest, value: Any) -> None:

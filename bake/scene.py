@@ -250,6 +250,8 @@ class Scene:
     values, missing textures).  ``link_paths[i]`` is the path whose
     collection membership decides light and shadow links of prim id ``i``
     (None for 0, the background): what a light added later is linked by.
+    ``material_purpose`` is the binding purpose the sync asked for ("full"
+    or "preview"): part of what a bake is of.
     """
 
     stage_path: str
@@ -268,6 +270,7 @@ class Scene:
     time_codes_per_second: float = 24.0
     stats: dict[str, Any] = field(default_factory=dict)
     link_paths: tuple[str | None, ...] = ()
+    material_purpose: str = "full"
 
     def mesh_by_path(self, path: str) -> Mesh:
         for mesh in self.meshes:

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 from lightspeed.specialize.diagnostics import Diagnostics
 from lightspeed.specialize.light_shaders import LightProgram, lower_light
-from lightspeed.specialize.specializer import SpecializedProgram, matching_parameters, specialize
+from lightspeed.specialize.specializer import SpecializedProgram, check_editable_globs, specialize
 from lightspeed.specialize.usdshade_frontend import MaterialPrograms
 
 from .shot_setup import lower_scene_materials
@@ -89,19 +89,13 @@ def specialize_scene(scene: Scene, editable: list[str], *, materials: list[str] 
     if not materials and any(m.material_path is None or m.material_path not in scene.materials
                              for m in scene.meshes):
         chosen.append(None)
-    matched = {glob: False for glob in editable}
+    check_editable_globs([lowered[path].surface for path in chosen], editable, diagnostics)
     results = []
     for path in chosen:
         programs = lowered[path]
-        for glob in editable:
-            if matching_parameters(programs.surface, [glob]):
-                matched[glob] = True
         results.append(MaterialSpecialization(
             programs.path, programs, specialize(programs.surface, editable,
                                                 diagnostics=diagnostics)))
-    for glob, hit in matched.items():
-        if not hit:
-            diagnostics.warn("edit-glob", glob, "matches no material parameter on the stage")
     return results
 
 

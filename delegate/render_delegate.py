@@ -297,7 +297,8 @@ class LightspeedRenderDelegate:
         changes the bake's material hash and makes the bake stale."""
         material = self._delegate().get_material_resource(path)
         globs = self.bake.settings.editable
-        if material_input_hash(material, globs) != self.bake.input_hashes.get(f"material:{path}"):
+        if material_input_hash(material, globs, self.scene.stage_path) != \
+                self.bake.input_hashes.get(f"material:{path}"):
             self._mark_stale(f"{path}: a static input changed")
             return
         editable = self.session.editable_paths()
@@ -383,14 +384,17 @@ class LightspeedRenderDelegate:
 
     def _fresh_bake(self, layer: str, scene: Scene, settings: BakeSettings,
                     hashes: dict[str, str]) -> ShotBake | None:
-        from lightspeed.bake.bake_assets import bake_status, open_fresh_bake
+        from lightspeed.bake.bake_assets import load_fresh_bake
         from lightspeed.bake.bake_pipeline import bake_name
 
-        name = bake_name(scene.camera.path, settings,
+        name = bake_name(scene, settings,
                          settings.resolution or scene.render_settings.resolution)
-        if not os.path.exists(layer) or not bake_status(layer, name, hashes).fresh:
-            return None
-        return open_fresh_bake(layer, name, hashes)
+        # The bake found fresh is the bake opened (one read of the layer);
+        # a stale, corrupt or edited one is baked again.
+        bake, status = load_fresh_bake(layer, name, hashes)
+        if bake is None and status.problem:
+            self.diagnostics.warn("stale-bake", name, f"{status.problem}; re-baking")
+        return bake
 
     def _bake(self, scene: Scene, settings: BakeSettings, hashes: dict[str, str],
               layer: str | None) -> tuple[Scene, ShotBake, float]:

@@ -180,6 +180,7 @@ class _SceneBuilder:
         self.camera_path = camera_path
         self.diagnostics = diagnostics
         self.settings = sync_render_settings(stage, resolution, diagnostics)
+        self.material_purpose = material_purpose
         self.purposes = binding_purposes(material_purpose, self.settings.material_binding_purposes)
         self.included_purposes = set(self.settings.included_purposes)
         self.motion_samples = motion_samples
@@ -253,6 +254,7 @@ class _SceneBuilder:
             time_codes_per_second=float(self.stage.GetTimeCodesPerSecond()),
             stats=dict(self.stats),
             link_paths=tuple(self.link_paths),
+            material_purpose=self.material_purpose,
         )
 
     def _skip(self, prim: Usd.Prim, reason: str) -> None:

@@ -38,6 +38,8 @@ builtins.py in float32.
 """
 from __future__ import annotations
 
+import os
+
 import re
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping
@@ -893,7 +895,10 @@ class _ShaderBuilder:
             sampler, fn = f"u_ltex{k}", f"ls_ltex{k}"
             self.samplers[sampler] = SamplerSpec(sampler, "light_texture", "sampler2D", file=file)
             self.resources[sampler] = np.ascontiguousarray(texture.levels[0], np.float32)
-            source = (f"// Light texture {file!r}: level-0 bilinear, wrap {modes[0]}/{modes[1]} "
+            # The file's name, not its path: the source is the bake's, and
+            # a shot moved with its bake must generate it again unchanged.
+            source = (f"// Light texture {os.path.basename(file)!r}: level-0 bilinear, wrap "
+                      f"{modes[0]}/{modes[1]} "
                       "(the light loop's lookups have no footprint).\n"
                       + lib.bilinear_function(fn, sampler, modes[0], modes[1]))
             self.light_textures[key] = (fn, source)

@@ -44,7 +44,7 @@ from . import ir
 from .builtins import BUILTINS
 from .channel_layout import ChannelLayout
 from .dependence_graph import DYNAMIC, OUTPUT, DependenceGraph
-from .diagnostics import Diagnostics
+from .diagnostics import Diagnostics, InputError
 from .ir import (Assign, Break, CacheRead, Call, Const, Continue, Expr, For, Global, If,
                  Illuminance, LightValue, Param, PrimvarRead, Program, SetOutput, VarRef,
                  Variable, While)
@@ -61,6 +61,12 @@ LIGHT_LOOP_GLOBALS = ("P", "N", "Ng", "I", "seed", "prim_id")
 # built-in calls is recomputed by the dynamic program instead of stored.
 REMATERIALIZE_MAX_OPS = 12
 DYNAMIC_OUTPUTS = ("Ci",)
+# The compositing opacity: what visibility, IFB weights and shadows use.
+VISIBILITY_OUTPUTS = ("Oi",)
+VISIBILITY_REFUSAL = ("not editable: it decides visibility - which hits a pixel keeps, the "
+                      "indirect framebuffer's transparency weights and the shadow geometry's "
+                      "opacity - which the bake freezes (paper section 4.1); it stays baked, "
+                      "and an edit of it makes the bake stale")
 
 
 @dataclass
@@ -109,11 +115,53 @@ def matching_parameters(program: Program, globs: Iterable[str]) -> set[str]:
             if p.path and any(fnmatch.fnmatchcase(p.path, g) for g in globs)}
 
 
+def visibility_parameters(program: Program) -> set[str]:
+    """Names of the parameters the program's opacity (``Oi``) depends on.
+
+    The bake freezes visibility: which hits a sample keeps, the indirect
+    framebuffer's transparency weights and the shadow geometry's opacity all
+    come from opacity at bake time (paper section 4.1), and no shader the
+    preview re-runs can change them.  Such a parameter cannot be editable -
+    its value stays static, so editing it stales the bake instead."""
+    graph = DependenceGraph(program, outputs=VISIBILITY_OUTPUTS)
+    return {graph.nodes[n].ir_node.name for n in graph.dependencies_of(OUTPUT)
+            if isinstance(graph.nodes[n].ir_node, Param)}
+
+
+def editable_parameters(program: Program, globs: Iterable[str]) -> set[str]:
+    """The parameters the globs make dynamic: those they match, less those
+    that reach visibility (`visibility_parameters`)."""
+    matched = matching_parameters(program, globs)
+    return matched - visibility_parameters(program) if matched else matched
+
+
+def check_editable_globs(programs: Iterable[Program], globs: Iterable[str],
+                         diagnostics: Diagnostics) -> None:
+    """What the editable globs do over a shot's surface programs: a glob
+    matching nothing warns; a matched parameter that reaches visibility
+    warns that it stays static (an edit re-bakes); a glob that matches only
+    such parameters is an error - what it asks for cannot be previewed."""
+    programs, globs = list(programs), list(globs)
+    for glob in globs:
+        matched = [(program, name) for program in programs
+                   for name in matching_parameters(program, [glob])]
+        if not matched:
+            diagnostics.warn("edit-glob", glob, "matches no material parameter on the stage")
+            continue
+        refused = sorted({program.params[name].path for program, name in matched
+                          if name in visibility_parameters(program)})
+        for path in refused:
+            diagnostics.warn("not-editable", path, VISIBILITY_REFUSAL)
+        if len(refused) == len({program.params[name].path for program, name in matched}):
+            raise InputError(f"--edit {glob!r} matches only inputs that cannot be editable: "
+                             f"{', '.join(refused)}: {VISIBILITY_REFUSAL}", where=refused[0])
+
+
 def prepare(program: Program, editable: Iterable[str] = ()) -> tuple[Program, set[str]]:
     """The program the split works on: parameters that are not editable are
     bound to their values and folded away (partial evaluation), and the names
-    of the editable ones."""
-    dynamic_params = matching_parameters(program, editable)
+    of the editable ones (never one that reaches visibility)."""
+    dynamic_params = editable_parameters(program, editable)
     return simplify(bind_parameters(program, dynamic_params)), dynamic_params
 
 

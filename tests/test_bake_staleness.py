@@ -122,7 +122,7 @@ def test_every_input_of_the_shot_has_a_named_hash(tmp_path):
     shot = Shot(tmp_path)
     hashes = shot.hashes()
     assert set(hashes) == {f"mesh:{GROUND}", f"camera:{CAMERA}", f"material:{LOOK}",
-                           f"texture:{os.path.abspath(shot.texture)}", "render:settings",
+                           f"texture:{shot.texture.name}", "render:settings",
                            "format"}
     assert hashes["format"] == FORMAT_TOKEN
     assert not any("Key" in k or "Panel" in k or "gobo" in k for k in hashes)
@@ -152,7 +152,7 @@ def test_a_texture_deleted_after_the_sync_hashes_as_missing(tmp_path):
     shot = Shot(tmp_path)
     scene = sync_stage(shot.stage)
     shot.texture.unlink()
-    assert scene_input_hashes(scene, SETTINGS)[f"texture:{os.path.abspath(shot.texture)}"] \
+    assert scene_input_hashes(scene, SETTINGS)[f"texture:{shot.texture.name}"] \
         == MISSING
 
 
@@ -180,7 +180,7 @@ def edit_static_input(shot):
 
 def rewrite_texture(shot):
     write_png(shot.texture, (10, 200, 40))
-    return f"texture:{os.path.abspath(shot.texture)}"
+    return f"texture:{shot.texture.name}"
 
 
 @pytest.mark.parametrize("edit", [move_ground, move_camera, edit_static_input, rewrite_texture])

@@ -175,11 +175,12 @@ EDITABLE_GLOBS = ["*.inputs:roughness", "*.inputs:diffuseColor", "*.inputs:metal
 
 
 def new_values(program, editable, rng):
-    """Random new values for the parameters the globs make editable."""
-    from lightspeed.specialize.specializer import matching_parameters
+    """Random new values for the parameters the globs make editable (an
+    opacity glob matches, but opacity stays baked: it is never changed)."""
+    from lightspeed.specialize.specializer import editable_parameters
 
     out = {}
-    for name in matching_parameters(program, editable):
+    for name in editable_parameters(program, editable):
         p = program.params[name]
         if p.type.kind == "int":
             out[name] = int(rng.integers(0, 2))

@@ -133,7 +133,8 @@ def test_an_unauthored_st_samples_at_the_schema_fallback(capsys, tmp_path):
 @pytest.mark.parametrize("command", ["render", "bake", "info"])
 def test_a_connection_cycle_fails_with_an_error_naming_its_shaders(capsys, tmp_path, command):
     stage = glow_stage(tmp_path, "cycle")
-    assert main([command, str(stage), "--samples", "1"] if command != "info"
+    out = {"render": ["--out", str(tmp_path / "glow.exr")], "bake": [], "info": []}[command]
+    assert main([command, str(stage), "--samples", "1", *out] if command != "info"
                 else [command, str(stage)]) == 1
     [line] = [ln for ln in capsys.readouterr().err.splitlines() if "error" in ln]
     assert "cycle" in line and MATERIAL in line
