@@ -33,6 +33,7 @@ from lightspeed.specialize.light_shaders import LightProgram
 from lightspeed.specialize.shading_points import ShadingPoints, ShadingServices
 
 from .hit_shading import HitShading, SurfaceHits
+from .memory_estimate import check_render_memory
 from .ray_tracer import RayHits, RayTracer
 from .scene import Scene
 from .shot_setup import SamplingSettings, prepare_shot, render_space_light, trace_shot
@@ -89,6 +90,7 @@ def render_reference(scene: Scene, settings: ReferenceSettings = ReferenceSettin
     report = progress or (lambda phase, fraction: None)
     timings: dict[str, float] = {}
     clock = time.perf_counter()
+    check_render_memory(scene, settings)  # refuse, before allocating, what cannot fit
     setup = prepare_shot(scene, settings, diagnostics)
     width, height = setup.width, setup.height
     origin, tracer, services, shading = setup.origin, setup.tracer, setup.services, setup.shading

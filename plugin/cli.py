@@ -4,8 +4,10 @@ Conventions every command follows:
 
 * ``--json`` prints exactly one JSON object on stdout when the command ends,
   with at least ``ok``, ``seconds`` and ``outputs`` (the paths written);
-* an error exits with status 1 and one line on stderr naming the file, prim
-  or attribute at fault (in ``--json`` mode the object also carries it);
+* an error exits with status 1 and one line on stderr naming the file, prim,
+  attribute or option (with its value) at fault - a command line that does
+  not parse too, and a request estimated to need more memory than the
+  machine has (in ``--json`` mode the object also carries it);
 * long work draws a progress bar on stderr when it is a terminal, and stays
   quiet in ``--json`` mode;
 * outputs are written aside and renamed into place, never half-written.
@@ -22,7 +24,9 @@ settings), ``plugin-path`` (where the Plug registration lives).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import math
 import os
 import sys
 import time
@@ -59,13 +63,35 @@ class Progress:
             self._last = ""
 
 
+class CommandLineError(LightspeedError):
+    """A command line that does not parse: an unknown option, a missing
+    value, a value of the wrong kind or out of range.
+
+    argparse would print its usage block and exit with status 2; the
+    commands' contract is one line naming the option and the value, status
+    1, and - with ``--json`` - the one JSON object with ``ok`` false.  So
+    the parser raises this and `main` reports it like any other error."""
+
+    def __init__(self, message: str, prog: str):
+        super().__init__(message)
+        self.prog = prog
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, whose errors are `CommandLineError` (its subcommands'
+    parsers are of the same class)."""
+
+    def error(self, message: str):  # type: ignore[override]
+        raise CommandLineError(message, self.prog)
+
+
 def _resolution(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--res expects WxH, e.g. 640x360, not {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected WxH, e.g. 640x360, not {text!r}") from None
     if w <= 0 or h <= 0:
-        raise argparse.ArgumentTypeError("--res width and height must be positive")
+        raise argparse.ArgumentTypeError(f"expected a positive width and height, not {text!r}")
     return w, h
 
 
@@ -84,8 +110,32 @@ def _positive_float(text: str) -> float:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a positive number, not {text!r}") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a positive number, not {text!r}")
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a positive finite number, not {text!r}")
+    return value
+
+
+def _finite_float(text: str) -> float:
+    """A number that is neither NaN nor infinite (a time code)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, not {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, not {text!r}")
+    return value
+
+
+MAX_SEED = 2 ** 63 - 1  # seeds feed numpy's PCG64 (unsigned) and int64 hashes
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, not {text!r}") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"expected an integer from 0 to 2^63-1, not {text!r}")
     return value
 
 
@@ -95,6 +145,40 @@ def _int_list(text: str) -> list[int]:
 
 def _float_list(text: str) -> list[float]:
     return [_positive_float(v) for v in text.split(",")]
+
+
+# ------------------------------------------------------------ output paths
+
+def check_output_file(option: str, path: str) -> None:
+    """Refuse, before any work, an output file the writers could not put in
+    place: a path that is a folder, or whose folder cannot be made or
+    written.  Missing folders are fine: the writers make them."""
+    target = os.path.abspath(path)
+    if os.path.isdir(target):
+        raise LightspeedError(f"{option} {path}: is a directory, not a file")
+    _check_writable_folder(option, path, os.path.dirname(target))
+
+
+def check_output_folder(option: str, path: str) -> None:
+    """As `check_output_file`, for an output that is a folder."""
+    target = os.path.abspath(path)
+    if os.path.exists(target) and not os.path.isdir(target):
+        raise LightspeedError(f"{option} {path}: is a file, not a directory")
+    _check_writable_folder(option, path, target)
+
+
+def _check_writable_folder(option: str, path: str, folder: str) -> None:
+    existing = folder
+    while not os.path.exists(existing):  # the writers make what is missing
+        existing = os.path.dirname(existing)
+    if not os.path.isdir(existing):
+        raise LightspeedError(f"{option} {path}: {existing} is a file, not a directory")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise LightspeedError(f"{option} {path}: cannot write in {existing} (permission denied)")
+    with contextlib.suppress(OSError, AttributeError):
+        if os.statvfs(existing).f_flag & os.ST_RDONLY:
+            raise LightspeedError(f"{option} {path}: cannot write in {existing} "
+                                  "(read-only file system)")
 
 
 def _add_render_options(p: argparse.ArgumentParser, default_samples: int) -> None:
@@ -109,31 +193,32 @@ def _add_sampling_options(p: argparse.ArgumentParser, default_samples: int) -> N
     so equal options give the same samples and hits."""
     p.add_argument("--camera", help="camera prim path (default: the render settings' camera, "
                                     "else the first camera on the stage)")
-    p.add_argument("--frame", type=float, help="time code to render (default: the stage's start)")
+    p.add_argument("--frame", type=_finite_float,
+                   help="time code to render (default: the stage's start)")
     p.add_argument("--res", type=_resolution, help="resolution WxH (default: the render settings')")
     p.add_argument("--samples", type=_positive_int, default=default_samples,
                    help=f"S: S x S visibility samples per pixel (default {default_samples})")
-    p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help="sampling seed (default 0)")
     p.add_argument("--light-samples", type=_positive_int, default=4,
                    help="samples per area/dome light per shading point (default 4)")
     p.add_argument("--motion-samples", type=_positive_int,
                    help="motion times across the shutter (default: min(S*S, 32))")
     p.add_argument("--filter", choices=("box", "triangle", "gaussian"), default="gaussian",
                    help="pixel filter (default gaussian)")
-    p.add_argument("--filter-width", type=float, default=2.0,
+    p.add_argument("--filter-width", type=_positive_float, default=2.0,
                    help="pixel filter width in pixels (default 2)")
     p.add_argument("--material-purpose", choices=("full", "preview"), default="full",
                    help="material binding purpose (default full)")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="lightspeed", description=__doc__.split("\n\n")[0])
+    parser = _Parser(prog="lightspeed", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
     info = sub.add_parser("info", help="print what a stage syncs to and every skipped prim")
     info.add_argument("stage", help="USD stage file")
     info.add_argument("--camera")
-    info.add_argument("--frame", type=float)
+    info.add_argument("--frame", type=_finite_float)
     info.add_argument("--material-purpose", choices=("full", "preview"), default="full")
     info.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -268,21 +353,35 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
     start = time.perf_counter()
+    try:
+        args = build_parser().parse_args(argv)
+    except CommandLineError as exc:
+        # No namespace yet: --json is honoured wherever it was given, and
+        # the top parser's errors (unknown options) name the command too.
+        prog = exc.prog
+        if prog == "lightspeed" and argv and argv[0] in COMMANDS:
+            prog = f"lightspeed {argv[0]}"
+        return _fail(prog, "--json" in argv, str(exc), start)
+    prog = f"lightspeed {args.command}"
     progress = Progress(enabled=not args.json)
     diagnostics = Diagnostics()
     try:
         result = COMMANDS[args.command](args, diagnostics, progress)
     except LightspeedError as exc:
         progress.done()
-        return _fail(args, str(exc), start)
+        return _fail(prog, args.json, str(exc), start)
     except (OSError, ValueError) as exc:
         progress.done()
         where = getattr(exc, "filename", None)
         message = f"{where}: {exc.strerror}" if where and getattr(exc, "strerror", None) else str(exc)
-        return _fail(args, message, start)
+        return _fail(prog, args.json, message, start)
+    except MemoryError as exc:
+        # The memory estimates refuse what they foresee; this is the rest.
+        progress.done()
+        return _fail(prog, args.json, f"out of memory ({exc or 'MemoryError'}); lower --res, "
+                     "--samples or --light-samples", start)
     progress.done()
     result.setdefault("outputs", [])
     result["warnings"] = [str(w) for w in diagnostics.warnings]
@@ -300,9 +399,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-def _fail(args, message: str, start: float) -> int:
-    print(f"lightspeed {args.command}: error: {message}", file=sys.stderr)
-    if getattr(args, "json", False):
+def _fail(prog: str, json_mode: bool, message: str, start: float) -> int:
+    message = " ".join(message.split())  # one line, whatever the cause wrote
+    print(f"{prog}: error: {message}", file=sys.stderr)
+    if json_mode:
         print(json.dumps({"ok": False, "seconds": round(time.perf_counter() - start, 3),
                           "outputs": [], "error": message}))
     return 1
@@ -338,7 +438,14 @@ def _sync_shot(stage_path: str, args, diagnostics: Diagnostics, progress: Progre
     """The stage as a shot for the sampling options (render and bake)."""
     from lightspeed.delegate.scene_sync import sync_stage
 
-    motion = args.motion_samples or min(args.samples * args.samples, 32)
+    strata = args.samples * args.samples
+    if args.motion_samples and args.motion_samples > strata:
+        # Each pixel's S x S samples see S x S times of the shutter; the sync
+        # and the ray tracer would hold every further motion time unseen.
+        raise LightspeedError(f"--motion-samples {args.motion_samples}: more than the "
+                              f"{strata} shutter times a pixel samples at --samples "
+                              f"{args.samples}; use at most {strata}")
+    motion = args.motion_samples or min(strata, 32)
     progress("sync", 0.0)
     scene = sync_stage(stage_path, frame=args.frame, camera_path=args.camera,
                        resolution=args.res, motion_samples=motion,
@@ -398,12 +505,15 @@ def cmd_render(args, diagnostics: Diagnostics, progress: Progress) -> dict:
     stem = os.path.splitext(os.path.basename(args.stage))[0] or "render"
     exr_path = args.out or f"{stem}.exr"
     png_path = args.png or os.path.splitext(exr_path)[0] + ".png"
+    check_output_file("--out", exr_path)
+    check_output_file("--png", png_path)
     return _render_stage(args.stage, args, diagnostics, progress, exr_path, png_path)
 
 
 def cmd_demo(args, diagnostics: Diagnostics, progress: Progress) -> dict:
     from lightspeed.demo_stage import build_demo_stage
 
+    check_output_folder("--out", args.out)
     progress("building", 0.0)
     shot = build_demo_stage(args.out)
     progress("building", 1.0)
@@ -437,13 +547,14 @@ def cmd_specialize(args, diagnostics: Diagnostics, progress: Progress) -> dict:
                                                 specialize_scene)
     from lightspeed.delegate.scene_sync import sync_stage
 
+    out_dir = args.out or f"{os.path.splitext(os.path.basename(args.stage))[0]}.glsl"
+    check_output_folder("--out", out_dir)
     progress("sync", 0.0)
     scene = sync_stage(args.stage, camera_path=args.camera, diagnostics=diagnostics)
     progress("specialize", 0.0)
     variants = light_variants(scene, args.light_samples, diagnostics)
     results = specialize_scene(scene, args.edit, materials=args.material or None,
                                diagnostics=diagnostics)
-    out_dir = args.out or f"{os.path.splitext(os.path.basename(args.stage))[0]}.glsl"
     outputs, report = [], []
     bench = None
     if args.measure:
@@ -498,20 +609,30 @@ def _specialization_table(report: list[dict], variants: list[str]) -> str:
 
 
 def cmd_bake(args, diagnostics: Diagnostics, progress: Progress) -> dict:
-    from lightspeed.bake.bake_assets import bake_layer_path, bake_status, write_bake
+    from lightspeed.bake.bake_assets import (bake_folder_path, bake_layer_path, bake_status,
+                                             write_bake)
     from lightspeed.bake.bake_pipeline import bake_name, bake_shot
     from lightspeed.bake.input_hashes import scene_input_hashes
 
     layer = args.out or bake_layer_path(args.stage)
+    check_output_file("--out", layer)
+    assets = bake_folder_path(layer)
+    if os.path.exists(assets) and not os.path.isdir(assets):
+        raise LightspeedError(f"--out {layer}: its asset folder {assets} is a file")
+    if args.cpu_preview:
+        check_output_file("--cpu-preview", args.cpu_preview)
     scene = _sync_shot(args.stage, args, diagnostics, progress)
     settings = bake_settings(args)
     resolution = args.res or scene.render_settings.resolution
-    name = bake_name(scene.camera.path, settings, resolution)
-    hashes = scene_input_hashes(scene, settings, settings.editable)
+    name = bake_name(scene, settings, resolution)
+    hashes = scene_input_hashes(scene, settings, settings.editable, diagnostics)
+    # Fresh means usable: the record intact and every asset file verified.
     previous = bake_status(layer, name, hashes)
     status = "new" if previous.missing else ("fresh" if previous.fresh else "stale")
     result = {"layer": os.path.abspath(layer), "bake": name, "previous": status,
               "changed_inputs": previous.changed, "outputs": []}
+    if previous.problem:
+        result["problem"] = previous.problem
     if args.if_stale and status == "fresh":
         result["_text"] = f"{name}: up to date in {layer}, nothing to do"
         return result
@@ -529,7 +650,9 @@ def cmd_bake(args, diagnostics: Diagnostics, progress: Progress) -> dict:
     if args.cpu_preview:
         from lightspeed.bake.cpu_resolve import preview_render_result, shade_from_deep_framebuffer
         from lightspeed.bake.image_output import write_exr
+        from lightspeed.bake.memory_estimate import check_cpu_preview_memory
 
+        check_cpu_preview_memory(context)  # the bake is written: refusing keeps it
         progress("cpu preview", 0.0)
         preview = preview_render_result(bake, context, shade_from_deep_framebuffer(context))
         write_exr(preview, args.cpu_preview, {"stage": os.path.abspath(args.stage),
@@ -542,8 +665,8 @@ def cmd_bake(args, diagnostics: Diagnostics, progress: Progress) -> dict:
     result.update({"camera": scene.camera.path, "frame": scene.frame,
                    "resolution": [bake.width, bake.height], "stats": stats})
     if status == "stale":
-        diagnostics.warn("stale-bake", name, "the previous bake was stale, inputs changed: "
-                         + ", ".join(previous.changed) + "; re-baked")
+        diagnostics.warn("stale-bake", name, f"the previous bake was {previous.reason()}; "
+                         "re-baked")
     result["_text"] = _bake_summary(name, layer, stats)
     return result
 
@@ -587,12 +710,17 @@ def cmd_view(args, diagnostics: Diagnostics, progress: Progress) -> dict:
 def cmd_compare(args, diagnostics: Diagnostics, progress: Progress) -> dict:
     from lightspeed.image_metrics import cmd_compare as run_compare
 
+    if args.heatmap:
+        check_output_file("--heatmap", args.heatmap)
     return run_compare(args, diagnostics, progress)
 
 
 def cmd_bench(args, diagnostics: Diagnostics, progress: Progress) -> dict:
     from lightspeed.speed_accuracy_bench import cmd_bench as run_bench
 
+    check_output_folder("--out", args.out)
+    if args.plot:
+        check_output_file("--plot", args.plot)
     return run_bench(args, diagnostics, progress)
 
 

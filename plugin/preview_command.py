@@ -9,7 +9,9 @@ the demo's tour of light edits, timing every refinement level of each.
 from __future__ import annotations
 
 import json
+import math
 import os
+import re
 import time
 from dataclasses import replace
 from typing import Any, Callable
@@ -26,7 +28,8 @@ DEMO_EDITABLE = ("/World/Looks/RedClearcoat/*.inputs:diffuseColor",)
 def parse_edit(text: str) -> tuple[str, Any]:
     """``PATH.ATTR=VALUE`` -> (attribute path, value).  VALUE is JSON (a
     number, true/false, a list for a colour or vector, a quoted string) or
-    comma-separated numbers; anything else is taken as a string."""
+    comma-separated numbers; anything else is taken as a string.  Only the
+    syntax: `typed_edits` checks the value against the attribute's type."""
     path, sep, raw = text.partition("=")
     if not sep or not path or "." not in path:
         raise LightspeedError(f"--set {text!r}: expected PATH.ATTR=VALUE, e.g. "
@@ -41,16 +44,142 @@ def parse_edit(text: str) -> tuple[str, Any]:
         except ValueError:
             value = raw
     if isinstance(value, list):
-        value = tuple(float(v) for v in value)
+        value = tuple(value)
     return path.strip(), value
+
+
+class EditValueType:
+    """What one ``--set`` value must be to fit its USD attribute: a kind
+    (number, integer, bool or text) and how many of them (3 for a
+    ``color3f``, 16 for a ``matrix4d``).
+
+    Typed from the stage itself - the authored attribute, else the light's
+    UsdLux schemas (an input never authored, ``inputs:shadow:enable`` before
+    ShadowAPI is applied) or the shader's Sdr definition (a UsdPreviewSurface
+    input left at its default) - so a wrong value is refused by name before
+    the bake, not deep inside the preview as a numpy error."""
+
+    _SCALARS = {"float": "number", "double": "number", "pxr_half::half": "number",
+                "int": "integer", "unsigned int": "integer", "long": "integer",
+                "unsigned long": "integer", "unsigned char": "integer", "bool": "bool",
+                "TfToken": "text", "std::string": "text", "string": "text",
+                "SdfAssetPath": "text"}
+
+    def __init__(self, type_name: Any):
+        self.name = str(type_name)
+        self.is_array = bool(type_name.isArray)
+        cpp = type_name.scalarType.type.typeName
+        self.kind, self.width = self._SCALARS.get(cpp), 1
+        vector = re.fullmatch(r"Gf(Vec|Matrix|Quat)(\d?)([fdhi])", cpp)
+        if vector:
+            family, size, scalar = vector.groups()
+            self.kind = "integer" if scalar == "i" else "number"
+            self.width = {"Vec": int(size or 0), "Matrix": int(size or 0) ** 2,
+                          "Quat": 4}[family]
+
+    def describe(self) -> str:
+        if self.width > 1:
+            example = ", ".join(["1", "0.5", "0.25", "0"][:self.width] if self.width <= 4
+                                else ["1"] * self.width)
+            noun = "integers" if self.kind == "integer" else "numbers"
+            return f"a {self.name} ({self.width} finite {noun}, e.g. [{example}])"
+        what = {"number": "a finite number, e.g. 5", "integer": "an integer, e.g. 2",
+                "bool": "true or false", "text": "text"}.get(self.kind)
+        return f"a {self.name} ({what})" if what else f"a {self.name}"
+
+    def conform(self, value: Any, raw: str) -> Any:
+        """``value`` (as `parse_edit` read it) as this type's Python value,
+        or None when it does not fit."""
+        if self.kind is None or self.is_array:
+            return None
+        if self.kind == "text":
+            return value if isinstance(value, str) else raw  # 123 may name a file
+        if self.width == 1:
+            return self._scalar(value)
+        if not isinstance(value, tuple) or len(value) != self.width:
+            return None
+        items = [self._scalar(v) for v in value]
+        return None if any(v is None for v in items) else tuple(items)
+
+    def _scalar(self, value: Any) -> Any:
+        if self.kind == "bool":
+            if isinstance(value, bool):
+                return value
+            return bool(value) if isinstance(value, (int, float)) and value in (0, 1) else None
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return None
+        if not math.isfinite(value):
+            return None
+        if self.kind == "integer":
+            return int(value) if float(value).is_integer() else None
+        return float(value)
+
+
+def typed_edits(stage_path: str, texts: list[str]) -> list[tuple[str, Any]]:
+    """Every ``--set`` as (attribute path, value of the attribute's type),
+    or a `LightspeedError` naming the option, the attribute, the type it
+    expects and what was given."""
+    if not texts:
+        return []
+    from lightspeed.delegate.stage_loading import open_stage
+
+    parsed = [(text, *parse_edit(text)) for text in texts]  # syntax before the stage
+    stage = open_stage(stage_path, Diagnostics())  # its warnings are the sync's to give
+    edits = []
+    for text, path, value in parsed:
+        expected = EditValueType(attribute_type(stage, path, text))
+        raw = text.partition("=")[2].strip()
+        typed = expected.conform(value, raw)
+        if typed is None:
+            given = f"{raw!r}" if isinstance(value, str) else raw
+            count = f" ({len(value)} value{'s' * (len(value) != 1)})" \
+                if isinstance(value, tuple) else ""
+            array = "; arrays cannot be edited" if expected.is_array else ""
+            raise LightspeedError(f"--set {text}: {path} expects {expected.describe()}{array}, "
+                                  f"not {given}{count}")
+        edits.append((path, typed))
+    return edits
+
+
+def attribute_type(stage: Any, path: str, text: str) -> Any:
+    """The Sdf value type of the attribute at ``path``: authored, else from
+    the light's API schemas or the shader's Sdr node (see `EditValueType`)."""
+    from pxr import Sdf, Sdr, Usd, UsdLux, UsdShade
+
+    if not Sdf.Path.IsValidPathString(path) or not Sdf.Path(path).IsPropertyPath() or \
+            not Sdf.Path(path).IsAbsolutePath():
+        raise LightspeedError(f"--set {text}: {path!r} is not an attribute path like "
+                              "/World/Lights/Key.inputs:intensity")
+    sdf_path = Sdf.Path(path)
+    prim = stage.GetPrimAtPath(sdf_path.GetPrimPath())
+    if not prim:
+        raise LightspeedError(f"--set {text}: no prim {sdf_path.GetPrimPath()} on the stage "
+                              f"(for {path})")
+    name = sdf_path.name
+    attr = prim.GetAttribute(name)
+    if attr:
+        return attr.GetTypeName()
+    if prim.HasAPI(UsdLux.LightAPI):
+        registry = Usd.SchemaRegistry()
+        for api in ("ShadowAPI", "ShapingAPI"):
+            definition = registry.FindAppliedAPIPrimDefinition(api)
+            if definition and name in definition.GetPropertyNames():
+                return definition.GetAttributeDefinition(name).GetTypeName()
+    shader = UsdShade.Shader(prim)
+    if shader and name.startswith("inputs:"):
+        node = Sdr.Registry().GetShaderNodeByIdentifier(shader.GetShaderId() or "")
+        shader_input = node.GetShaderInput(name[len("inputs:"):]) if node else None
+        if shader_input:
+            return shader_input.GetTypeAsSdfType().GetSdfType()
+    raise LightspeedError(f"--set {text}: {sdf_path.GetPrimPath()} has no attribute {name} "
+                          f"(for {path})")
 
 
 def open_preview(args, diagnostics: Diagnostics, progress: Callable,
                  sync: Callable, editable: tuple[str, ...] | None = None):
     """(session, report): the stage's bake for these settings - baked now
     when missing or stale, unless ``args.no_bake`` - opened on the GPU."""
-    from lightspeed.bake.bake_assets import bake_layer_path, bake_status, open_fresh_bake, \
-        write_bake
+    from lightspeed.bake.bake_assets import bake_layer_path, load_fresh_bake, write_bake
     from lightspeed.bake.bake_pipeline import bake_name, bake_shot
     from lightspeed.bake.input_hashes import scene_input_hashes
     from lightspeed.cli import bake_settings
@@ -60,21 +189,23 @@ def open_preview(args, diagnostics: Diagnostics, progress: Callable,
     scene = sync(args.stage, args, diagnostics, progress)
     settings = bake_settings(args, editable)
     resolution = args.res or scene.render_settings.resolution
-    name = bake_name(scene.camera.path, settings, resolution)
-    hashes = scene_input_hashes(scene, settings, settings.editable)
-    status = bake_status(layer, name, hashes)
+    name = bake_name(scene, settings, resolution)
+    hashes = scene_input_hashes(scene, settings, settings.editable, diagnostics)
     report: dict[str, Any] = {"layer": os.path.abspath(layer), "bake": name,
                               "seconds": {}, "outputs": []}
     clock = time.perf_counter()
-    if status.fresh:
-        bake = open_fresh_bake(layer, name, hashes)
+    # One read of the layer: the bake opened is the bake found fresh, its
+    # files verified; anything else - missing, stale, corrupt, edited - bakes.
+    bake, status = load_fresh_bake(layer, name, hashes)
+    if bake is not None:
         report["previous"] = "fresh"
     elif getattr(args, "no_bake", False):
-        why = "missing" if status.missing else "stale: " + ", ".join(status.changed)
-        raise LightspeedError(f"{args.stage}: bake {name} is {why}; run lightspeed bake "
-                              "(or drop --no-bake)")
+        raise LightspeedError(f"{args.stage}: bake {name} is {status.reason()}; run lightspeed "
+                              "bake (or drop --no-bake)")
     else:
         report["previous"] = "new" if status.missing else "stale"
+        if status.problem:
+            diagnostics.warn("stale-bake", name, f"{status.problem}; re-baked")
         bake, _ = bake_shot(scene, settings, diagnostics, progress)
         bake.input_hashes = hashes
         write_bake(bake, layer)
@@ -139,7 +270,18 @@ def write_preview(session, level: str, image: np.ndarray, exr: str | None, png: 
 
 
 def cmd_preview(args, diagnostics: Diagnostics, progress: Callable, sync: Callable) -> dict:
-    edits = [parse_edit(text) for text in args.set]
+    from lightspeed.bake.bake_assets import bake_layer_path
+    from lightspeed.cli import check_output_file
+
+    # Everything that can be refused is, before the bake and the GPU.
+    stem = os.path.splitext(os.path.basename(args.stage))[0]
+    exr = args.out or f"{stem}.preview.exr"
+    png = args.png or os.path.splitext(exr)[0] + ".png"
+    check_output_file("--out", exr)
+    check_output_file("--png", png)
+    if not args.no_bake:
+        check_output_file("--layer", args.layer or bake_layer_path(args.stage))
+    edits = typed_edits(args.stage, args.set)
     session, report = open_preview(args, diagnostics, progress, sync)
     with session:
         levels = LEVEL_NAMES[:LEVEL_NAMES.index(args.level) + 1]
@@ -153,9 +295,6 @@ def cmd_preview(args, diagnostics: Diagnostics, progress: Callable, sync: Callab
             image = entry.pop("_image")
             entry["kind"] = kind[0]
             report["edits"].append(entry)
-        stem = os.path.splitext(os.path.basename(args.stage))[0]
-        exr = args.out or f"{stem}.preview.exr"
-        png = args.png or os.path.splitext(exr)[0] + ".png"
         metadata = {"stage": os.path.abspath(args.stage), "bake": report["bake"],
                     "level": args.level, "edits": json.dumps([t for t in args.set])}
         report["outputs"] = write_preview(session, args.level, image, exr, png, args, metadata)

@@ -150,10 +150,8 @@ def test_a_camera_that_does_not_exist_is_named(capsys, shot):
 
 
 def test_a_resolution_of_zero_is_refused(capsys, shot):
-    with pytest.raises(SystemExit) as exit_info:
-        main(["bake", str(shot), "--res", "0x12"])
-    assert exit_info.value.code == 2
-    assert "--res" in capsys.readouterr().err
+    line = error_line(capsys, "bake", str(shot), "--res", "0x12")
+    assert "--res" in line and "'0x12'" in line
 
 
 def test_an_unwritable_output_folder_is_named_and_nothing_is_left(capsys, shot, tmp_path):

@@ -123,6 +123,26 @@ def test_a_failed_write_keeps_the_previous_render_and_leaves_no_temp_file(tmp_pa
     assert sorted(p.name for p in tmp_path.iterdir()) == ["frame.exr", "shot.usda"]
 
 
+def test_running_out_of_memory_unforeseen_is_still_one_line(tmp_path, capsys, monkeypatch):
+    # The memory estimates refuse what they foresee; whatever they miss must
+    # still end as the contract says, not as a traceback.
+    import lightspeed.bake.reference_render as reference_render
+
+    def exhausted(*args, **kwargs):
+        raise MemoryError("Unable to allocate 2.33 TiB for an array")
+
+    small_stage(tmp_path).Save()
+    monkeypatch.setattr(reference_render, "render_reference", exhausted)
+    code, line = error_line(capsys, "render", str(tmp_path / "shot.usda"), "--res", RES,
+                            "--out", str(tmp_path / "f.exr"))
+    assert code == 1
+    assert line == ("lightspeed render: error: out of memory (Unable to allocate 2.33 TiB for "
+                    "an array); lower --res, --samples or --light-samples")
+    code, report = run_json(capsys, "render", str(tmp_path / "shot.usda"), "--res", RES)
+    assert code == 1 and report["ok"] is False and report["error"].startswith("out of memory")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["shot.usda"]
+
+
 def test_missing_texture_warns_and_still_renders(tmp_path, capsys):
     from test_reference_render import textured_ground
 
