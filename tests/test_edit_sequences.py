@@ -117,7 +117,8 @@ def within_cache_bound(edited: np.ndarray, fresh_session: PreviewSession, level:
     cache's bound (module docstring)."""
     fresh = fresh_session.render_level(level)
     graph = fresh_session.graph
-    total = np.frombuffer(graph.levels[level].cache.total.read(), np.float32)
+    with graph.ctx:  # the fresh session's own context, whichever is current
+        total = np.frombuffer(graph.levels[level].cache.total.read(), np.float32)
     brightest = float(np.abs(total).max()) * graph.exposure if total.size else 0.0
     lights = len(fresh_session.scene_lights)
     allowed = (DRIFT_RELATIVE + 2.0 * (lights + 2) * FLOAT32_EPS) * np.abs(fresh) \
