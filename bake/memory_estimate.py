@@ -64,11 +64,11 @@ import resource
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-import numpy as np
 
 from lightspeed.specialize.diagnostics import LightspeedError
 
 from .scene import Scene
+from .scene_requirements import may_be_transparent
 from .shot_setup import SamplingSettings
 
 if TYPE_CHECKING:  # the bake imports this module
@@ -222,7 +222,8 @@ def _counts(scene: Scene, settings: SamplingSettings) -> _Counts:
     # Nothing says how much of the frame a mesh covers: each is taken to
     # cover an equal share, so a glass pane among twelve meshes adds a
     # twelfth of a layer, and a moving one un-coalesces a twelfth.
-    transparent = sum(_may_be_transparent(scene, m) for m in scene.meshes) / meshes
+    transparent = sum(may_be_transparent(m, scene.materials.get(m.material_path or ""))
+                      for m in scene.meshes) / meshes
     blurred = len(scene.motion_times) > 1 and camera.moving
     uncoalesced = 1.0 if dof or blurred else (len(moving) / meshes
                                              if len(scene.motion_times) > 1 else 0.0)
@@ -235,24 +236,6 @@ def _counts(scene: Scene, settings: SamplingSettings) -> _Counts:
         static_triangles=sum(m.triangle_count for m in scene.meshes if not m.moving),
         moving_triangles=sum(m.triangle_count for m in moving),
         motion_times=len(scene.motion_times))
-
-
-def _may_be_transparent(scene: Scene, mesh) -> bool:
-    """Whether a mesh's hits may let light through (then samples keep more
-    than one hit): a UsdPreviewSurface whose opacity is connected or below
-    1, or the displayOpacity fallback below 1."""
-    material = scene.materials.get(mesh.material_path) if mesh.material_path else None
-    node = None
-    if material is not None and material.surface is not None:
-        node = material.nodes.get(material.surface.node)
-    if node is None or node.shader_id != "UsdPreviewSurface":
-        opacity = mesh.primvars.get("displayOpacity")
-        return opacity is not None and bool(np.any(np.asarray(opacity.values) < 1.0))
-    opacity = node.inputs.get("opacity")
-    if opacity is None:
-        return False
-    return opacity.connection is not None or (opacity.value is not None
-                                              and float(opacity.value) < 1.0)
 
 
 def _light_samples(scene: Scene, light_samples: int) -> int:

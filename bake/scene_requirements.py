@@ -94,7 +94,7 @@ def scene_features(scene: Scene, settings: SamplingSettings, *,
     transparent, textures = [], set()
     for mesh in scene.meshes:
         material = scene.materials.get(mesh.material_path) if mesh.material_path else None
-        if _transparent(mesh, material):
+        if may_be_transparent(mesh, material):
             transparent.append(mesh.path)
         if material is not None:
             textures |= {str(i.value) for node in material.nodes.values()
@@ -125,7 +125,7 @@ def _moves(samples: np.ndarray) -> bool:
     return samples.shape[0] > 1 and bool(np.any(samples != samples[:1]))
 
 
-def _transparent(mesh: Mesh, material: Material | None) -> bool:
+def may_be_transparent(mesh: Mesh, material: Material | None) -> bool:
     """Whether the mesh's surface can let light through (UsdPreviewSurface:
     ``opacity`` below 1, or below a cut-out ``opacityThreshold``, or driven by
     a connection; without a usable material, Hydra's fallback reads
