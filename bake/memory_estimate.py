@@ -64,7 +64,6 @@ import resource
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-
 from lightspeed.specialize.diagnostics import LightspeedError
 
 from .scene import Scene
