@@ -94,8 +94,9 @@ def scene_input_hashes(scene: Scene, settings: BakeSettings,
             # renderer falls back); authoring it later must stale the bake.
             hashes[f"material:{path}"] = MISSING
             continue
-        hashes[f"material:{path}"] = _material_hash(material, globs, root)
-        textures.update(_texture_files(material, globs))
+        frozen = visibility_paths(material) if globs else frozenset()
+        hashes[f"material:{path}"] = _material_hash(material, globs, root, frozen)
+        textures.update(_texture_files(material, globs, frozen))
     for file in sorted(textures):
         key = asset_key(file, root)
         if os.path.isabs(key) and diagnostics is not None:
@@ -200,11 +201,13 @@ def file_hash(path: str) -> str:
 def material_input_hash(material: Material, globs: Iterable[str], stage_path: str) -> str:
     """The ``material:<path>`` hash: a material edit that leaves it equal
     changed editable values only, which the preview re-shades."""
-    return _material_hash(material, tuple(globs), stage_folder(stage_path))
+    globs = tuple(globs)
+    return _material_hash(material, globs, stage_folder(stage_path),
+                          visibility_paths(material) if globs else frozenset())
 
 
-def _material_hash(material: Material, globs: tuple[str, ...], root: str) -> str:
-    frozen = visibility_paths(material) if globs else frozenset()
+def _material_hash(material: Material, globs: tuple[str, ...], root: str,
+                   frozen: frozenset[str]) -> str:
     nodes = []
     for node_path in sorted(material.nodes):
         node = material.nodes[node_path]
@@ -234,9 +237,9 @@ def _is_file(shader_input: ShaderInput) -> bool:
             and bool(shader_input.value))
 
 
-def _texture_files(material: Material, globs: tuple[str, ...]) -> set[str]:
+def _texture_files(material: Material, globs: tuple[str, ...],
+                   frozen: frozenset[str]) -> set[str]:
     """Absolute paths of the files static asset inputs name."""
-    frozen = visibility_paths(material) if globs else frozenset()
     return {os.path.abspath(shader_input.value) for node in material.nodes.values()
             for shader_input in node.inputs.values()
             if _is_file(shader_input) and not is_dynamic(shader_input, globs, frozen)}
