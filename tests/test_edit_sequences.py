@@ -346,7 +346,8 @@ class EditsThroughTheSession(LightEditSequence):
         if rule in ("add", "unmute"):
             s.add_light(self.light_record(path))
         elif rule in ("remove", "mute"):
-            s.remove_light(path)
+            if path in s.scene_lights:  # a muted light is out of the preview already
+                s.remove_light(path)
         elif rule == "move":
             s.set_light_transform(path, self.light_record(path).transform)
         elif rule == "edit":
