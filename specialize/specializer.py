@@ -142,17 +142,20 @@ def check_editable_globs(programs: Iterable[Program], globs: Iterable[str],
     warns that it stays static (an edit re-bakes); a glob that matches only
     such parameters is an error - what it asks for cannot be previewed."""
     programs, globs = list(programs), list(globs)
+    # One dependence graph per program, whatever the globs.
+    frozen = [visibility_parameters(program) for program in programs] if globs else []
     for glob in globs:
-        matched = [(program, name) for program in programs
+        matched = [(program, name, name in visible)
+                   for program, visible in zip(programs, frozen)
                    for name in matching_parameters(program, [glob])]
         if not matched:
             diagnostics.warn("edit-glob", glob, "matches no material parameter on the stage")
             continue
-        refused = sorted({program.params[name].path for program, name in matched
-                          if name in visibility_parameters(program)})
+        refused = sorted({program.params[name].path for program, name, refuse in matched
+                          if refuse})
         for path in refused:
             diagnostics.warn("not-editable", path, VISIBILITY_REFUSAL)
-        if len(refused) == len({program.params[name].path for program, name in matched}):
+        if len(refused) == len({program.params[name].path for program, name, _ in matched}):
             raise InputError(f"--edit {glob!r} matches only inputs that cannot be editable: "
                              f"{', '.join(refused)}: {VISIBILITY_REFUSAL}", where=refused[0])
 
