@@ -390,13 +390,19 @@ with open(sys.argv[1], "rb") as f:
 """
 
 
+def write_in_its_own_process(tmp_path: Path, script: str, bake: ShotBake):
+    """Run ``script`` - which writes the bake pickled at ``sys.argv[1]`` -
+    in a process of its own (to be killed mid-write)."""
+    pickled = tmp_path / "bake.pickle"
+    pickled.write_bytes(pickle.dumps(bake))
+    return subprocess.run([sys.executable, "-c", script, str(pickled)], capture_output=True)
+
+
 def test_a_killed_writer_leaves_a_temp_folder_readers_ignore_and_the_next_write_sweeps(tmp_path):
     path = stage_path(tmp_path)
     old, new = synthetic_bake(path, seed=1), synthetic_bake(path, seed=2)
     write_bake(old)
-    pickled = tmp_path / "new.pickle"
-    pickled.write_bytes(pickle.dumps(new))
-    run = subprocess.run([sys.executable, "-c", KILL_SCRIPT, str(pickled)], capture_output=True)
+    run = write_in_its_own_process(tmp_path, KILL_SCRIPT, new)
     assert run.returncode == 17, run.stderr.decode()
     assert [f for f in bake_folders(tmp_path) if f.startswith(TEMP_PREFIX)]
     assert_same_bake(read_bake(bake_layer_path(path)), old)

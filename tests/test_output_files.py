@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import pickle
 import signal
 import subprocess
 import sys
@@ -28,7 +27,8 @@ from lightspeed.bake.bake_assets import bake_layer_path, read_bake, write_bake
 from lightspeed.cli import main
 from lightspeed.specialize.diagnostics import LightspeedError
 
-from test_bake_assets import assert_same_bake, stage_path, synthetic_bake
+from test_bake_assets import assert_same_bake, stage_path, synthetic_bake, \
+    write_in_its_own_process
 
 KILLED_LAYER_WRITE = """
 import os, pickle, sys
@@ -57,10 +57,7 @@ def test_a_writer_killed_during_the_layer_write_leaves_litter_the_next_write_rem
     path = stage_path(tmp_path)
     old, new = synthetic_bake(path, seed=1), synthetic_bake(path, seed=2)
     write_bake(old)
-    pickled = tmp_path / "new.pickle"
-    pickled.write_bytes(pickle.dumps(new))
-    run = subprocess.run([sys.executable, "-c", KILLED_LAYER_WRITE, str(pickled)],
-                         capture_output=True)
+    run = write_in_its_own_process(tmp_path, KILLED_LAYER_WRITE, new)
     assert run.returncode == -signal.SIGKILL, run.stderr.decode()
     layer = Path(bake_layer_path(path))
     [orphan] = litter(tmp_path, layer.name)
