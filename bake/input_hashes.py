@@ -49,8 +49,9 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from lightspeed.specialize.diagnostics import Diagnostics
+from lightspeed.specialize.diagnostics import Diagnostics, InputError
 from lightspeed.specialize.specializer import visibility_parameters
+from lightspeed.specialize.textures import probe_texture
 from lightspeed.specialize.usdshade_frontend import lower_material
 
 from .scene import Material, Scene, ShaderInput
@@ -65,7 +66,6 @@ FORMAT_TOKEN = f"lightspeed-bake/{BAKE_FORMAT_VERSION}"
 HASH_CHARS = 20  # 80 bits: collisions are not a practical concern
 MISSING = "missing"
 NOT_AN_IMAGE = "not-an-image"
-EXR_MAGIC = b"\x76\x2f\x31\x01"
 
 _CHUNK = 1 << 20
 
@@ -152,31 +152,21 @@ def asset_key(file: str, root: str) -> str:
 
 
 def texture_hash(path: str, diagnostics: Diagnostics | None = None) -> str:
-    """`file_hash` of a file that opens as an image (its header parses as
-    EXR or as any format Pillow reads); anything else is named, not read:
-    a stage naming ``/etc/shadow`` as a texture gets "not-an-image"."""
+    """`file_hash` of a file the texture loader accepts (`probe_texture`:
+    the header, and PNG's checksums, say it is the image it claims to be);
+    anything else is named, not read: a stage naming ``/etc/shadow`` as a
+    texture gets "not-an-image"."""
     if not os.path.isfile(path):
         return MISSING
-    if not _is_image(path):
+    try:
+        probe_texture(path)
+    except InputError as exc:
         if diagnostics is not None:
-            diagnostics.warn("not-an-image", path, "a texture input names a file that is not an "
-                             "image; it is not read into the bake's hashes (the renderer uses "
-                             "the texture's fallback)")
+            diagnostics.warn("not-an-image", path, f"a texture input names a file that is not "
+                             f"a usable image ({exc.message}); it is not read into the bake's "
+                             "hashes (the renderer uses the texture's fallback)")
         return NOT_AN_IMAGE
     return file_hash(path)
-
-
-def _is_image(path: str) -> bool:
-    try:
-        with open(path, "rb") as f:
-            if f.read(4) == EXR_MAGIC:
-                return True
-        from PIL import Image
-
-        with Image.open(path) as image:  # reads the header only
-            return bool(image.format)
-    except Exception:  # unreadable, unidentified, truncated header...
-        return False
 
 
 def content_hash(value: Any) -> str:
