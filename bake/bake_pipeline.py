@@ -102,9 +102,6 @@ def bake_shot(scene: Scene, settings: BakeSettings = BakeSettings(),
     width, height = settings.resolution or scene.render_settings.resolution
     if width <= 0 or height <= 0:
         raise LightspeedError(f"{scene.stage_path}: resolution {width}x{height} is empty")
-    if not scene.meshes:
-        raise LightspeedError(f"{scene.stage_path}: nothing to bake - the stage has no visible "
-                              "geometry (meshes or gprims) for the camera")
     check_bake_memory(scene, settings)  # refuse, before allocating, what cannot fit
     # Visibility is set up and traced exactly as the reference renderer does it.
     setup = prepare_shot(scene, settings, diagnostics)
@@ -115,9 +112,6 @@ def bake_shot(scene: Scene, settings: BakeSettings = BakeSettings(),
     clock = time.perf_counter()
     report("visibility", 0.0)
     hits = trace_shot(scene, setup, settings)
-    if hits.count == 0:
-        raise LightspeedError(f"{scene.stage_path}: nothing to bake - camera "
-                              f"{scene.camera.path} sees no geometry")
     timings["visibility"] = time.perf_counter() - clock
     report("visibility", 1.0)
 
@@ -329,6 +323,10 @@ def _shadow_geometry(scene: Scene, tracer: RayTracer, shading: HitShading) -> Sh
         opacity.append(np.ones(t, np.float32) if shading.mesh_opaque[i] else
                        _centroid_opacity(shading, i, t, bucket))
         base += len(pts)
+    if not positions:  # an empty stage: nothing casts
+        positions, triangles = [np.zeros((0, 3), np.float32)], [np.zeros((0, 3), np.int64)]
+        prim_id, opaque = [np.zeros(0, np.int32)], [np.zeros(0, bool)]
+        double_sided, opacity = [np.zeros(0, bool)], [np.zeros(0, np.float32)]
     return ShadowGeometry(np.concatenate(positions).astype(np.float32),
                           np.concatenate(triangles).astype(np.int32),
                           np.concatenate(prim_id), np.concatenate(opaque),

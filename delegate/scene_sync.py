@@ -211,7 +211,11 @@ class _SceneBuilder:
     def build(self, first_warning: int) -> Scene:
         items = self._traverse()
         if self.stats["gprims"] + self.stats["point_instancers"] == 0:
-            raise InputError("stage has nothing to render (it has no gprims)", where=self.name)
+            # usdview shows such a stage (a shading or lighting layer) as
+            # empty; so does the preview: the background and what lights it.
+            self.diagnostics.warn("empty-stage", self.name,
+                                  "stage has nothing to render (it has no gprims); the image "
+                                  "is the background only")
         camera_prim = select_camera(self.stage, self.camera_path, self.settings, self.name)
         self.times = motion_sample_times(
             self.frame,

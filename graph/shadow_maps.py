@@ -115,7 +115,9 @@ class ShadowMapNode(GraphNode):
         self.receivers = np.asarray(receivers, np.float64).reshape(-1, 3)
         self.cube_size, self.ortho_size = CUBE_FACE_SIZE, ORTHO_SIZE
         self.program = ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
-        self.vbo = ctx.buffer(np.ascontiguousarray(casters.positions, np.float32).tobytes())
+        # GL has no empty buffers: a stage without geometry keeps one point.
+        positions = casters.positions if len(casters.positions) else np.zeros((1, 3))
+        self.vbo = ctx.buffer(np.ascontiguousarray(positions, np.float32).tobytes())
         self.ones = ctx.buffer(np.ones(max(len(casters.positions), 1), np.float32).tobytes())
         self.opacity = (np.ones(len(casters.triangles), np.float32) if casters.opacity is None
                         else np.asarray(casters.opacity, np.float32))

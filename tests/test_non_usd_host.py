@@ -175,16 +175,29 @@ def test_a_bake_that_fails_is_named_once_and_retried_after_the_next_change(host)
     from lightspeed.specialize.diagnostics import LightspeedError
 
     scene, delegate, render_pass = host
-    visible = scene.get_visible
-    scene.get_visible = lambda prim_id: prim_id != "/Ground"  # the host hides the ground
-    scene.change_tracker.mark_dirty("/Ground", DirtyBits.DirtyVisibility)
     bindings = [AovBinding(COLOR, RenderBuffer(COLOR))]
-    with pytest.raises(LightspeedError, match="nothing to bake"):
+    render(render_pass)
+    # A resolution whose bake cannot fit in memory: refused by the estimate.
+    delegate.set_render_setting("lightspeed:resolution", (200_000, 200_000))
+    with pytest.raises(LightspeedError, match="the bake needs about"):
         render_pass.execute(bindings)
     render_pass.execute(bindings)  # not tried again until something changes
     assert not render_pass.is_converged()
-    assert "nothing to bake" in delegate.get_render_stats()["bake_error"]
-    scene.get_visible = visible
-    scene.change_tracker.mark_dirty("/Ground", DirtyBits.DirtyVisibility)
+    assert "the bake needs about" in delegate.get_render_stats()["bake_error"]
+    delegate.set_render_setting("lightspeed:resolution", None)
     np.testing.assert_allclose(render(render_pass)[COLOR][..., :3], 0.5 * radiance((1.0, 60.0)),
                                rtol=1e-4)
+
+
+def test_a_host_that_hides_every_prim_gets_the_background_not_an_error(host):
+    scene, delegate, render_pass = host
+    visible = scene.get_visible
+    scene.get_visible = lambda prim_id: prim_id != "/Ground"  # the host hides the ground
+    scene.change_tracker.mark_dirty("/Ground", DirtyBits.DirtyVisibility)
+    bakes = delegate.get_render_stats()["bakes"]
+    images = render(render_pass, PRIM_ID)
+    assert delegate.get_render_stats()["bakes"] == bakes + 1
+    np.testing.assert_array_equal(images[PRIM_ID][..., 0], 0)  # nothing in view (id 0)
+    np.testing.assert_array_equal(images[COLOR][..., :3], 0.0)  # and no dome behind it
+    scene.get_visible = visible
+    scene.change_tracker.mark_dirty("/Ground", DirtyBits.DirtyVisibility)

@@ -145,12 +145,16 @@ def test_reference_to_a_missing_prim_in_an_existing_file_is_a_warning(tmp_path):
     assert warning.where == "/Asset"
 
 
-def test_stage_without_gprims_has_nothing_to_render(tmp_path):
+def test_stage_without_gprims_syncs_empty_with_a_warning_naming_it(tmp_path):
+    # A shading or lighting layer opened on its own: usdview shows it empty,
+    # and so does the preview (its background), rather than refusing it.
     root = write(tmp_path / "empty.usda", '#usda 1.0\ndef Camera "Cam" {}\ndef Xform "World" {}\n')
-    with pytest.raises(InputError) as error:
-        sync_stage(str(root))
-    assert error.value.where == str(root)
-    assert "nothing to render" in error.value.message
+    diagnostics = Diagnostics()
+    scene = sync_stage(str(root), diagnostics=diagnostics)
+    assert len(scene.meshes) == 0
+    [warning] = diagnostics.by_category("empty-stage")
+    assert warning.where == str(root)
+    assert "nothing to render" in warning.message
 
 
 def test_frame_defaults_to_the_stage_start_time_code():

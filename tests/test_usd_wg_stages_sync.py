@@ -3,9 +3,10 @@
 The assets are conformance cases written by others (odd attribute types,
 subdivision schemes, references with bad targets, MaterialX references...),
 so they probe robustness rather than one behaviour.  Stages without a camera
-must be refused with an error naming the stage; they are then synced again
-with a camera authored on the session layer (never synthesized by the sync)
-so their geometry, materials and lights are still exercised.
+must be refused by the sync with an error naming the stage (the commands
+author a framing camera first: test_stage_defaults.py); they are then synced
+again with a camera authored on the session layer (never synthesized by the
+sync) so their geometry, materials and lights are still exercised.
 """
 
 from __future__ import annotations
@@ -87,14 +88,13 @@ def synced(path: Path) -> tuple[Usd.Stage, Scene | None]:
 def test_stage_is_synced_or_refused_naming_the_stage(stage_path):
     require_assets(stage_path)
     stage = Usd.Stage.Open(str(stage_path))
-    if has_gprims(stage) and has_camera(stage):
+    if has_camera(stage):
         assert isinstance(sync_stage(str(stage_path)), Scene)
         return
     with pytest.raises(InputError) as error:
         sync_stage(str(stage_path))
     assert error.value.where == str(stage_path)
-    expected = "nothing to render" if not has_gprims(stage) else "--camera"
-    assert expected in error.value.message
+    assert "no camera" in error.value.message
 
 
 @pytest.mark.parametrize("stage_path", STAGES or [None], ids=stage_ids())
