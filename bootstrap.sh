@@ -67,7 +67,7 @@ if [ ! -x "$venv/bin/python" ] || ! "$venv/bin/python" -c "import sys" 2>/dev/nu
     python3 -m venv "$venv"
 fi
 stamp="$venv/.lightspeed-installed"
-wanted="$(sha256sum pyproject.toml setup.py | sha256sum | cut -d' ' -f1)"
+wanted="$(sha256sum pyproject.toml | sha256sum | cut -d' ' -f1)"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$wanted" ]; then
     echo "bootstrap: installing Python packages into $venv"
     "$venv/bin/python" -m pip install -q --upgrade pip

@@ -112,6 +112,9 @@ def bake_shot(scene: Scene, settings: BakeSettings = BakeSettings(),
     clock = time.perf_counter()
     report("visibility", 0.0)
     hits = trace_shot(scene, setup, settings)
+    if hits.count == 0 and len(scene.meshes):
+        diagnostics.warn("empty-view", scene.camera.path, "the camera sees no geometry; the "
+                         "bake holds the background only")
     timings["visibility"] = time.perf_counter() - clock
     report("visibility", 1.0)
 

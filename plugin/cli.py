@@ -8,6 +8,9 @@ Conventions every command follows:
   attribute or option (with its value) at fault - a command line that does
   not parse too, and a request estimated to need more memory than the
   machine has (in ``--json`` mode the object also carries it);
+* every option is checked before the work (`check_before_work`,
+  `lightspeed.command_checks`): a refused command has synced, baked,
+  compiled and written nothing;
 * long work draws a progress bar on stderr when it is a terminal, and stays
   quiet in ``--json`` mode;
 * outputs are written aside and renamed into place, never half-written.
@@ -24,7 +27,6 @@ settings), ``plugin-path`` (where the Plug registration lives).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import os
@@ -32,6 +34,7 @@ import sys
 import time
 from typing import Any, Sequence
 
+from lightspeed.command_checks import check_output_file, check_output_folder, is_time_code
 from lightspeed.specialize.diagnostics import Diagnostics, LightspeedError
 
 DEFAULT_SAMPLES = 4
@@ -123,6 +126,9 @@ def _finite_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number, not {text!r}") from None
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"expected a finite number, not {text!r}")
+    if not is_time_code(value):  # 1e300 is finite, its 32-bit shutter times are not
+        raise argparse.ArgumentTypeError(f"expected a time code within +-3.4e38 (a 32-bit "
+                                         f"float), not {text!r}")
     return value
 
 
@@ -147,40 +153,6 @@ def _float_list(text: str) -> list[float]:
     return [_positive_float(v) for v in text.split(",")]
 
 
-# ------------------------------------------------------------ output paths
-
-def check_output_file(option: str, path: str) -> None:
-    """Refuse, before any work, an output file the writers could not put in
-    place: a path that is a folder, or whose folder cannot be made or
-    written.  Missing folders are fine: the writers make them."""
-    target = os.path.abspath(path)
-    if os.path.isdir(target):
-        raise LightspeedError(f"{option} {path}: is a directory, not a file")
-    _check_writable_folder(option, path, os.path.dirname(target))
-
-
-def check_output_folder(option: str, path: str) -> None:
-    """As `check_output_file`, for an output that is a folder."""
-    target = os.path.abspath(path)
-    if os.path.exists(target) and not os.path.isdir(target):
-        raise LightspeedError(f"{option} {path}: is a file, not a directory")
-    _check_writable_folder(option, path, target)
-
-
-def _check_writable_folder(option: str, path: str, folder: str) -> None:
-    existing = folder
-    while not os.path.exists(existing):  # the writers make what is missing
-        existing = os.path.dirname(existing)
-    if not os.path.isdir(existing):
-        raise LightspeedError(f"{option} {path}: {existing} is a file, not a directory")
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise LightspeedError(f"{option} {path}: cannot write in {existing} (permission denied)")
-    with contextlib.suppress(OSError, AttributeError):
-        if os.statvfs(existing).f_flag & os.ST_RDONLY:
-            raise LightspeedError(f"{option} {path}: cannot write in {existing} "
-                                  "(read-only file system)")
-
-
 def _add_render_options(p: argparse.ArgumentParser, default_samples: int) -> None:
     _add_sampling_options(p, default_samples)
     p.add_argument("--no-shadows", action="store_true", help="render without ray-traced shadows")
@@ -192,7 +164,9 @@ def _add_sampling_options(p: argparse.ArgumentParser, default_samples: int) -> N
     """What decides a frame's visibility samples: shared by render and bake,
     so equal options give the same samples and hits."""
     p.add_argument("--camera", help="camera prim path (default: the render settings' camera, "
-                                    "else the first camera on the stage)")
+                                    "else the first camera on the stage, else a framing "
+                                    "camera authored into the lighting layer)")
+    _add_default_lights_option(p)
     p.add_argument("--frame", type=_finite_float,
                    help="time code to render (default: the stage's start)")
     p.add_argument("--res", type=_resolution, help="resolution WxH (default: the render settings')")
@@ -211,14 +185,23 @@ def _add_sampling_options(p: argparse.ArgumentParser, default_samples: int) -> N
                    help="material binding purpose (default full)")
 
 
+def _add_default_lights_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--default-lights", choices=("rig", "none"), default="rig",
+                   help="for a stage without lights: 'rig' authors a dome and a key light "
+                        "into the lighting layer (default), 'none' renders it unlit")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="lightspeed", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
     info = sub.add_parser("info", help="print what a stage syncs to and every skipped prim")
     info.add_argument("stage", help="USD stage file")
-    info.add_argument("--camera")
+    info.add_argument("--camera", help="camera prim path (default as for render)")
     info.add_argument("--frame", type=_finite_float)
+    info.add_argument("--res", type=_resolution, help="resolution WxH (default: the render "
+                                                      "settings')")
+    _add_default_lights_option(info)
     info.add_argument("--material-purpose", choices=("full", "preview"), default="full")
     info.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -246,7 +229,8 @@ def build_parser() -> argparse.ArgumentParser:
                            "'*.inputs:roughness' (repeatable; lights are always editable)")
     spec.add_argument("--material", action="append", default=[], metavar="PATH",
                       help="only this material (repeatable; default: every material in use)")
-    spec.add_argument("--camera", help="camera prim (the stage must sync as a shot)")
+    spec.add_argument("--camera", help="camera prim (default as for render)")
+    _add_default_lights_option(spec)
     spec.add_argument("--light-samples", type=_positive_int, default=4,
                       help="samples per area/dome light compiled into the shaders (default 4)")
     spec.add_argument("--out", help="directory for the GLSL (default: <stage name>.glsl here)")
@@ -304,6 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("stage", help="USD stage file")
     view.add_argument("--camera", help="camera prim path (default: the render settings' or "
                                        "the first camera)")
+    _add_default_lights_option(view)
     view.add_argument("--res", type=_resolution, metavar="WxH",
                       help="preview resolution (default: the stage's render settings)")
     view.add_argument("--samples", type=_positive_int, default=2, metavar="S",
@@ -360,14 +345,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CommandLineError as exc:
         # No namespace yet: --json is honoured wherever it was given, and
         # the top parser's errors (unknown options) name the command too.
-        prog = exc.prog
+        prog, message = exc.prog, str(exc)
         if prog == "lightspeed" and argv and argv[0] in COMMANDS:
             prog = f"lightspeed {argv[0]}"
-        return _fail(prog, "--json" in argv, str(exc), start)
+        elif prog == "lightspeed":
+            message = _top_level_error(argv, message)
+        return _fail(prog, "--json" in argv, message, start)
     prog = f"lightspeed {args.command}"
     progress = Progress(enabled=not args.json)
     diagnostics = Diagnostics()
     try:
+        check_before_work(args, diagnostics)
         result = COMMANDS[args.command](args, diagnostics, progress)
     except LightspeedError as exc:
         progress.done()
@@ -386,6 +374,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     result.setdefault("outputs", [])
     result["warnings"] = [str(w) for w in diagnostics.warnings]
     text = result.pop("_text", None)
+    shot = getattr(args, "shot_defaults", None)
+    if shot is not None:  # every command names the camera and lights it supplied
+        result["defaults"] = shot.report()
+        note = shot.note()
+        if note and not args.json:
+            print(note)
     if args.json:
         print(json.dumps({"ok": True, "seconds": round(time.perf_counter() - start, 3), **result},
                          default=_json_default))
@@ -397,6 +391,35 @@ def main(argv: Sequence[str] | None = None) -> int:
         for path in result["outputs"]:
             print(f"wrote {path}")
     return 0
+
+
+def _top_level_error(argv: Sequence[str], message: str) -> str:
+    """The top parser's error, naming what is wrong with the command line:
+    argparse reports a missing command before an unknown option."""
+    words = [w for w in argv if w != "--json"]
+    expected = f"expected a command: {', '.join(COMMANDS)}"
+    if not words:
+        return f"no command given; {expected}"
+    if words[0].startswith("-") and words[0] not in ("-h", "--help"):
+        return (f"unrecognized arguments: {words[0]} (options follow the command: "
+                f"lightspeed COMMAND [options]; {expected})")
+    return message
+
+
+# Commands whose options name things on their stage (`check_before_work`).
+STAGE_COMMANDS = ("info", "render", "bake", "preview", "specialize", "bench")
+
+
+def check_before_work(args, diagnostics: Diagnostics) -> None:
+    """Refuse, before the command syncs, bakes or writes anything, every
+    value it cannot use (`lightspeed.command_checks`): the options alone,
+    then what they name on the stage, opened as the command opens it
+    (`open_shot_defaults`, kept for the command)."""
+    from lightspeed.command_checks import check_against_stage, check_options
+
+    check_options(args)
+    if args.command in STAGE_COMMANDS and getattr(args, "stage", None):
+        check_against_stage(args, open_shot_defaults(args, diagnostics).stage)
 
 
 def _fail(prog: str, json_mode: bool, message: str, start: float) -> int:
@@ -422,12 +445,38 @@ def _json_default(value: Any):
 
 # ----------------------------------------------------------------- commands
 
+def open_shot_defaults(args, diagnostics: Diagnostics, stage_path: str | None = None):
+    """The stage (default ``args.stage``) with its lighting layer, and the
+    framing camera and default rig where the stage has none
+    (`shot_defaults.open_shot`): opened once per stage and command, kept on
+    ``args`` (``shot_defaults`` is the last one, which the output names).
+    What it authors is written to the lighting layer only when the command
+    syncs (`ShotDefaults.save`): a command refused by its checks writes
+    nothing."""
+    from lightspeed.shot_defaults import open_shot
+
+    stage_path = stage_path or args.stage
+    opened = vars(args).setdefault("opened_shots", {})
+    shot = opened.get(stage_path)
+    if shot is None:
+        shot = opened[stage_path] = open_shot(
+            stage_path, camera=getattr(args, "camera", None),
+            resolution=getattr(args, "res", None), frame=getattr(args, "frame", None),
+            default_lights=getattr(args, "default_lights", "rig"), diagnostics=diagnostics,
+            save=False)
+    args.shot_defaults = shot
+    return shot
+
+
 def cmd_info(args, diagnostics: Diagnostics, progress: Progress) -> dict:
     from lightspeed.delegate.scene_report import format_scene_report, scene_report
     from lightspeed.delegate.scene_sync import sync_stage
 
-    scene = sync_stage(args.stage, frame=args.frame, camera_path=args.camera,
-                       material_purpose=args.material_purpose, diagnostics=diagnostics)
+    shot = open_shot_defaults(args, diagnostics)
+    shot.save(diagnostics)
+    scene = sync_stage(shot.stage, frame=args.frame, camera_path=shot.camera_path,
+                       resolution=args.res, material_purpose=args.material_purpose,
+                       diagnostics=diagnostics)
     report = scene_report(scene)
     if args.json:
         return {"scene": report}
@@ -435,7 +484,9 @@ def cmd_info(args, diagnostics: Diagnostics, progress: Progress) -> dict:
 
 
 def _sync_shot(stage_path: str, args, diagnostics: Diagnostics, progress: Progress):
-    """The stage as a shot for the sampling options (render and bake)."""
+    """The stage as a shot for the sampling options (render and bake), with
+    its lighting layer and the defaults a stage without a camera or lights
+    gets (`open_shot_defaults`)."""
     from lightspeed.delegate.scene_sync import sync_stage
 
     strata = args.samples * args.samples
@@ -447,7 +498,9 @@ def _sync_shot(stage_path: str, args, diagnostics: Diagnostics, progress: Progre
                               f"{args.samples}; use at most {strata}")
     motion = args.motion_samples or min(strata, 32)
     progress("sync", 0.0)
-    scene = sync_stage(stage_path, frame=args.frame, camera_path=args.camera,
+    shot = open_shot_defaults(args, diagnostics, stage_path)
+    shot.save(diagnostics)
+    scene = sync_stage(shot.stage, frame=args.frame, camera_path=shot.camera_path,
                        resolution=args.res, motion_samples=motion,
                        material_purpose=args.material_purpose, diagnostics=diagnostics)
     progress("sync", 1.0)
@@ -502,18 +555,16 @@ def _render_stage(stage_path: str, args, diagnostics: Diagnostics, progress: Pro
 
 
 def cmd_render(args, diagnostics: Diagnostics, progress: Progress) -> dict:
-    stem = os.path.splitext(os.path.basename(args.stage))[0] or "render"
-    exr_path = args.out or f"{stem}.exr"
-    png_path = args.png or os.path.splitext(exr_path)[0] + ".png"
-    check_output_file("--out", exr_path)
-    check_output_file("--png", png_path)
+    from lightspeed.command_checks import output_path
+
+    # The outputs were checked before the command (`check_before_work`).
+    exr_path, png_path = output_path(args, "--out"), output_path(args, "--png")
     return _render_stage(args.stage, args, diagnostics, progress, exr_path, png_path)
 
 
 def cmd_demo(args, diagnostics: Diagnostics, progress: Progress) -> dict:
     from lightspeed.demo_stage import build_demo_stage
 
-    check_output_folder("--out", args.out)
     progress("building", 0.0)
     shot = build_demo_stage(args.out)
     progress("building", 1.0)
@@ -550,7 +601,9 @@ def cmd_specialize(args, diagnostics: Diagnostics, progress: Progress) -> dict:
     out_dir = args.out or f"{os.path.splitext(os.path.basename(args.stage))[0]}.glsl"
     check_output_folder("--out", out_dir)
     progress("sync", 0.0)
-    scene = sync_stage(args.stage, camera_path=args.camera, diagnostics=diagnostics)
+    shot = open_shot_defaults(args, diagnostics)
+    shot.save(diagnostics)
+    scene = sync_stage(shot.stage, camera_path=shot.camera_path, diagnostics=diagnostics)
     progress("specialize", 0.0)
     variants = light_variants(scene, args.light_samples, diagnostics)
     results = specialize_scene(scene, args.edit, materials=args.material or None,
@@ -591,17 +644,20 @@ def _write_text(path: str, text: str) -> None:
 
 def _specialization_table(report: list[dict], variants: list[str]) -> str:
     """Per material: IR ops total/static/dynamic/dead, cache, GLSL size (the
-    paper's Figs. 3-3 and 3-5)."""
+    paper's Figs. 3-3 and 3-5).  The material column is as wide as the
+    longest path: paths are printed whole."""
+    width = max([len("material"), *(len(r["material"]) for r in report)])
     lines = [f"light variants: {', '.join(variants) or 'none'}",
-             f"{'material':34s} {'ops total/static/dynamic/dead':>30s} {'channels (scalars)':>19s}"
-             f" {'editable':>8s} {'GLSL bytes (ambient / per light)':>34s}"]
+             f"{'material':{width}s} {'ops total/static/dynamic/dead':>30s} "
+             f"{'channels (scalars)':>19s} {'editable':>8s} "
+             f"{'GLSL bytes (ambient / per light)':>34s}"]
     for r in report:
         ops = f"{r['ops_total']}/{r['ops_static']}/{r['ops_dynamic']}/{r['ops_dead']}"
         cache = f"{r['cached_channels']} ({r['cached_scalars']})"
         sizes = r["glsl_bytes"]
         per_light = [v for k, v in sizes.items() if k != "ambient"]
         glsl = f"{sizes.get('ambient', 0)} / {min(per_light, default=0)}-{max(per_light, default=0)}"
-        lines.append(f"{r['material'][:34]:34s} {ops:>30s} {cache:>19s} "
+        lines.append(f"{r['material']:{width}s} {ops:>30s} {cache:>19s} "
                      f"{r['editable_parameters']:>8d} {glsl:>34s}")
         for key, t in r.get("timings_ms", {}).items():
             lines.append(f"    {key:36s} compile {t['compile']:8.1f} ms   shade {t['shade']:8.2f} ms")
@@ -703,24 +759,20 @@ def cmd_view(args, diagnostics: Diagnostics, progress: Progress) -> dict:
 
     if not os.path.isfile(args.stage):
         raise LightspeedError(f"{args.stage}: no such stage file")
-    code = run_editor(args.stage, camera=args.camera, resolution=args.res, samples=args.samples)
+    code = run_editor(args.stage, camera=args.camera, resolution=args.res, samples=args.samples,
+                      default_lights=args.default_lights)
     return {"exit_code": code}
 
 
 def cmd_compare(args, diagnostics: Diagnostics, progress: Progress) -> dict:
     from lightspeed.image_metrics import cmd_compare as run_compare
 
-    if args.heatmap:
-        check_output_file("--heatmap", args.heatmap)
     return run_compare(args, diagnostics, progress)
 
 
 def cmd_bench(args, diagnostics: Diagnostics, progress: Progress) -> dict:
     from lightspeed.speed_accuracy_bench import cmd_bench as run_bench
 
-    check_output_folder("--out", args.out)
-    if args.plot:
-        check_output_file("--plot", args.plot)
     return run_bench(args, diagnostics, progress)
 
 

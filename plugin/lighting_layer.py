@@ -74,10 +74,22 @@ class LightingLayer:
         self._undo: list[_Step] = []
         self._redo: list[_Step] = []
         self._gesture: _Step | None = None
+        self.defaults = None  # the framing camera and rig `open` supplied (ShotDefaults)
 
     @classmethod
-    def open(cls, stage_path: str) -> "LightingLayer":
-        return cls(*open_with_lighting(stage_path))
+    def open(cls, stage_path: str, *, camera: str | None = None,
+             resolution: tuple[int, int] | None = None,
+             default_lights: str = "rig") -> "LightingLayer":
+        """The shot's lighting layer, with a framing camera and the default
+        rig authored into it where the stage has none (`shot_defaults`);
+        they are saved with the layer, when the user saves."""
+        from .shot_defaults import apply_shot_defaults
+
+        lighting = cls(*open_with_lighting(stage_path))
+        lighting.defaults = apply_shot_defaults(lighting.stage, lighting.layer, camera=camera,
+                                                resolution=resolution,
+                                                default_lights=default_lights)
+        return lighting
 
     # ------------------------------------------------------------ edits
     @contextlib.contextmanager

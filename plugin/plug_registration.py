@@ -1,18 +1,18 @@
 """Registration of Lightspeed with USD's Plug registry.
 
 USD discovers plugins from `plugInfo.json` files: a `"Type": "python"` plugin
-names a Python module that Plug imports on `Load()`.  Two layouts ship the
-same declaration:
-
-* a source checkout: `plugInfo.json` at the repository root, `Root` = `plugin`;
-* an installed wheel: `lightspeed/plugInfo.json` inside the package, written by
-  the build from the root file with `Root` = `.`.
+names a Python module that Plug imports on `Load()`.  The declaration is one
+file, `plugin/plugInfo.json` (`Root` = `.`, the package folder), shipped in the
+wheel as package data; a source checkout's top-level `plugInfo.json` is a
+Plug ``Includes`` file naming that folder, so the repository root registers
+the same declaration.
 
 Hosts can point `PXR_PLUGINPATH_NAME` at either directory
 (`lightspeed plugin-path` prints it); importing `lightspeed` registers it too.
 """
 from __future__ import annotations
 
+import json
 import os
 
 PLUGIN_NAME = "lightspeed"
@@ -20,16 +20,32 @@ _PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__))
 
 
 def plug_info_directory() -> str:
-    """The directory holding the plugInfo.json that declares this package."""
-    if os.path.isfile(os.path.join(_PACKAGE_DIR, "plugInfo.json")):
-        return _PACKAGE_DIR  # installed wheel
+    """The directory whose plugInfo.json declares this package: the
+    repository root in a source checkout (its Includes file names the
+    package folder), else the installed package's own folder."""
     checkout_root = os.path.dirname(_PACKAGE_DIR)
-    if os.path.isfile(os.path.join(checkout_root, "plugInfo.json")):
+    if _includes_package(os.path.join(checkout_root, "plugInfo.json")):
         return checkout_root  # source checkout
+    if os.path.isfile(os.path.join(_PACKAGE_DIR, "plugInfo.json")):
+        return _PACKAGE_DIR  # installed package
     raise FileNotFoundError(
-        f"no plugInfo.json next to {_PACKAGE_DIR} or in {checkout_root}: "
-        "the lightspeed installation is incomplete"
+        f"no plugInfo.json in {_PACKAGE_DIR}: the lightspeed installation is incomplete"
     )
+
+
+def _includes_package(path: str) -> bool:
+    """Whether the plugInfo.json at ``path`` is a checkout's Includes file
+    naming the package folder (a stray file beside site-packages is not)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            includes = json.load(f).get("Includes", [])
+    except (OSError, ValueError, AttributeError):
+        return False
+    if not os.path.isfile(os.path.join(_PACKAGE_DIR, "plugInfo.json")):
+        return False
+    folder = os.path.basename(_PACKAGE_DIR)
+    return any(isinstance(entry, str) and os.path.normpath(entry).split(os.sep)[0] == folder
+               for entry in includes)
 
 
 def register_plugin():

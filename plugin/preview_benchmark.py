@@ -340,7 +340,8 @@ def run_benchmark(options: argparse.Namespace, diagnostics: Diagnostics,
         "previous_bake": opened["previous"], "gl_renderer": opened["gl_renderer"],
         "resolution": [session.bake.width, session.bake.height], "samples": options.samples,
         "stage_lights": len(session.scene_lights),
-        "bake_seconds": opened["seconds"]["bake"], "open_seconds": opened["seconds"]["open"]}
+        "bake_seconds": opened["phase_seconds"]["bake"],
+        "open_seconds": opened["phase_seconds"]["open"]}
     with session:
         if options.light not in session.scene_lights:
             raise LightspeedError(f"{options.light}: no such light on the stage (--light)")

@@ -115,16 +115,18 @@ class EditValueType:
         return float(value)
 
 
-def typed_edits(stage_path: str, texts: list[str]) -> list[tuple[str, Any]]:
+def typed_edits(stage: Any, texts: list[str]) -> list[tuple[str, Any]]:
     """Every ``--set`` as (attribute path, value of the attribute's type),
     or a `LightspeedError` naming the option, the attribute, the type it
-    expects and what was given."""
+    expects and what was given.  ``stage`` is the opened stage - with its
+    lighting layer, so the default rig's lights can be edited - or a path."""
     if not texts:
         return []
     from lightspeed.delegate.stage_loading import open_stage
 
     parsed = [(text, *parse_edit(text)) for text in texts]  # syntax before the stage
-    stage = open_stage(stage_path, Diagnostics())  # its warnings are the sync's to give
+    if isinstance(stage, (str, os.PathLike)):
+        stage = open_stage(stage, Diagnostics())  # its warnings are the sync's to give
     edits = []
     for text, path, value in parsed:
         expected = EditValueType(attribute_type(stage, path, text))
@@ -183,6 +185,7 @@ def open_preview(args, diagnostics: Diagnostics, progress: Callable,
     from lightspeed.bake.bake_pipeline import bake_name, bake_shot
     from lightspeed.bake.input_hashes import scene_input_hashes
     from lightspeed.cli import bake_settings
+    from lightspeed.command_checks import check_preview_size
     from lightspeed.delegate.preview_session import PreviewSession
 
     layer = getattr(args, "layer", None) or bake_layer_path(args.stage)
@@ -192,11 +195,15 @@ def open_preview(args, diagnostics: Diagnostics, progress: Callable,
     name = bake_name(scene, settings, resolution)
     hashes = scene_input_hashes(scene, settings, settings.editable, diagnostics)
     report: dict[str, Any] = {"layer": os.path.abspath(layer), "bake": name,
-                              "seconds": {}, "outputs": []}
+                              "phase_seconds": {}, "outputs": []}
     clock = time.perf_counter()
     # One read of the layer: the bake opened is the bake found fresh, its
     # files verified; anything else - missing, stale, corrupt, edited - bakes.
     bake, status = load_fresh_bake(layer, name, hashes)
+    # Before a bake: an image the GPU cannot show is refused (after the bake's
+    # own memory refusal, which names the settings).
+    check_preview_size(scene, settings if bake is None else None, resolution,
+                       option=bool(args.res))
     if bake is not None:
         report["previous"] = "fresh"
     elif getattr(args, "no_bake", False):
@@ -209,13 +216,13 @@ def open_preview(args, diagnostics: Diagnostics, progress: Callable,
         bake, _ = bake_shot(scene, settings, diagnostics, progress)
         bake.input_hashes = hashes
         write_bake(bake, layer)
-    report["seconds"]["bake"] = time.perf_counter() - clock
+    report["phase_seconds"]["bake"] = time.perf_counter() - clock
     clock = time.perf_counter()
     progress("compiling shaders", 0.0)
     session = PreviewSession(scene, bake, diagnostics=diagnostics,
                              shadows=getattr(args, "shadows", "on") != "off")
     progress("compiling shaders", 1.0)
-    report["seconds"]["open"] = time.perf_counter() - clock
+    report["phase_seconds"]["open"] = time.perf_counter() - clock
     report["gl_renderer"] = session.graph.renderer
     return session, report
 
@@ -270,18 +277,15 @@ def write_preview(session, level: str, image: np.ndarray, exr: str | None, png: 
 
 
 def cmd_preview(args, diagnostics: Diagnostics, progress: Callable, sync: Callable) -> dict:
-    from lightspeed.bake.bake_assets import bake_layer_path
-    from lightspeed.cli import check_output_file
+    from lightspeed.cli import open_shot_defaults
+    from lightspeed.command_checks import check_edit_targets, output_path
 
-    # Everything that can be refused is, before the bake and the GPU.
-    stem = os.path.splitext(os.path.basename(args.stage))[0]
-    exr = args.out or f"{stem}.preview.exr"
-    png = args.png or os.path.splitext(exr)[0] + ".png"
-    check_output_file("--out", exr)
-    check_output_file("--png", png)
-    if not args.no_bake:
-        check_output_file("--layer", args.layer or bake_layer_path(args.stage))
-    edits = typed_edits(args.stage, args.set)
+    # Everything that can be refused is, before the bake and the GPU: the
+    # options and outputs were checked before the command
+    # (`lightspeed.cli.check_before_work`), the edits are checked here.
+    exr, png = output_path(args, "--out"), output_path(args, "--png")
+    edits = typed_edits(open_shot_defaults(args, diagnostics).stage, args.set)
+    check_edit_targets(open_shot_defaults(args, diagnostics).stage, args.set, edits, args.edit)
     session, report = open_preview(args, diagnostics, progress, sync)
     with session:
         levels = LEVEL_NAMES[:LEVEL_NAMES.index(args.level) + 1]
@@ -344,8 +348,7 @@ def scripted_session(session, out_dir: str, args, diagnostics: Diagnostics) -> d
 def preview_summary(report: dict) -> str:
     """Per-level seconds of the first image and of each edit."""
     lines = [f"preview {report['bake']} on {report['gl_renderer']}",
-             "  opened in {:.2f} s (bake {:.2f} s)".format(report["seconds"]["open"],
-                                                           report["seconds"]["bake"]),
+             "  opened in {open:.2f} s (bake {bake:.2f} s)".format(**report["phase_seconds"]),
              "  first image: " + _levels_text(report["first_image_seconds"])]
     for entry in report.get("edits", []):
         lines.append(f"  {entry['edit']}: " + _levels_text(entry["seconds"])

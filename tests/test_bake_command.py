@@ -163,20 +163,25 @@ def test_an_unwritable_output_folder_is_named_and_nothing_is_left(capsys, shot, 
     assert blocker.read_text().startswith("a file")
 
 
-def test_a_stage_with_nothing_visible_is_refused(capsys, tmp_path):
+def test_a_stage_with_nothing_to_render_bakes_its_background(capsys, tmp_path):
     stage = new_stage(tmp_path / "empty.usda")
     add_top_camera(stage, 2.0, (8, 8))
     add_light(stage, "distant", "/World/Sun")
     stage.GetRootLayer().Save()
-    line = error_line(capsys, "bake", str(tmp_path / "empty.usda"))
-    assert "nothing to" in line and "empty.usda" in line
+    code, report = run_json(capsys, "bake", str(tmp_path / "empty.usda"))
+    assert code == 0, report
+    assert report["stats"]["covered_pixels"] == 0
+    assert any("nothing to render" in w and "empty.usda" in w for w in report["warnings"])
 
 
-def test_geometry_outside_the_view_is_refused_by_name_of_the_camera(capsys, tmp_path):
+def test_geometry_outside_the_view_bakes_the_background_and_warns_naming_the_camera(
+        capsys, tmp_path):
     stage = new_stage(tmp_path / "away.usda")
     add_top_camera(stage, 2.0, (8, 8))
     ball = UsdGeom.Sphere.Define(stage, "/World/Ball")
     ball.AddTranslateOp().Set(Gf.Vec3d(0, 0, 100))  # behind the camera
     stage.GetRootLayer().Save()
-    line = error_line(capsys, "bake", str(tmp_path / "away.usda"))
-    assert "/World/Camera" in line and "sees no geometry" in line
+    code, report = run_json(capsys, "bake", str(tmp_path / "away.usda"))
+    assert code == 0, report
+    assert report["stats"]["covered_pixels"] == 0
+    assert any("/World/Camera" in w and "sees no geometry" in w for w in report["warnings"])

@@ -181,10 +181,14 @@ def test_missing_sublayer_names_the_missing_layer(tmp_path, capsys):
     assert code == 1 and "lighting_missing.usda" in line
 
 
-def test_stage_without_camera_asks_for_one(tmp_path, capsys):
+def test_stage_without_camera_renders_through_a_framing_camera_it_names(tmp_path, capsys):
     small_stage(tmp_path, camera=False).Save()
-    code, line = error_line(capsys, "render", str(tmp_path / "shot.usda"), "--res", RES)
-    assert code == 1 and "--camera" in line and "shot.usda" in line
+    code, report = run_json(capsys, "render", str(tmp_path / "shot.usda"), "--res", RES,
+                            "--samples", "1", "--out", str(tmp_path / "f.exr"))
+    assert code == 0, report
+    assert report["camera"] == "/LightspeedDefaults/FramingCamera"
+    assert report["defaults"]["framing_camera"]
+    assert report["defaults"]["lighting_layer"] == str(tmp_path / "shot.lighting.usda")
 
 
 def test_camera_option_naming_a_non_camera_prim_names_it(tmp_path, capsys):
@@ -213,12 +217,14 @@ def test_nan_point_is_an_error_naming_the_points_attribute(tmp_path, capsys):
     assert code == 1 and "/World/Ground.points" in line
 
 
-def test_empty_stage_is_an_error(tmp_path, capsys):
+def test_empty_stage_renders_its_background_with_a_warning_naming_it(tmp_path, capsys):
     stage = new_stage(tmp_path / "empty.usda")
     add_top_camera(stage, 2.0, (8, 8))
     stage.Save()
-    code, line = error_line(capsys, "render", str(tmp_path / "empty.usda"), "--res", RES)
-    assert code == 1 and "empty.usda" in line
+    code, report = run_json(capsys, "render", str(tmp_path / "empty.usda"), "--res", RES,
+                            "--samples", "1", "--out", str(tmp_path / "e.exr"))
+    assert code == 0, report
+    assert any("nothing to render" in w and "empty.usda" in w for w in report["warnings"])
 
 
 def test_info_reports_unsupported_prims_by_path_and_render_still_succeeds(tmp_path, capsys):
@@ -263,6 +269,9 @@ def test_demo_builds_the_shot_renders_it_and_runs_a_preview_session(tmp_path, ca
     code, report = run_json(capsys, "demo", "--out", str(out), "--res", "32x18", "--samples", "1",
                             "--light-samples", "1")
     assert code == 0
+    # seconds: the command's wall time; the preview's phases under their own key.
+    assert isinstance(report["seconds"], float)
+    assert set(report["preview"]["phase_seconds"]) == {"bake", "open"}
     names = [Path(p).name for p in report["outputs"]]
     assert names[:3] == ["shot.usda", "shot.exr", "shot.png"]
     parts = read_exr_parts(str(out / "shot.exr"))

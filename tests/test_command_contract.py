@@ -14,6 +14,7 @@ import json
 import math
 import os
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -256,3 +257,102 @@ def test_missing_output_folders_are_made(capsys, stage, tmp_path):
     out = tmp_path / "new" / "deeper" / "frame.exr"
     assert main(["render", str(stage), "--res", RES, "--samples", "1", "--out", str(out)]) == 0
     assert out.is_file() and out.with_suffix(".png").is_file()
+
+
+# ------------------------------------------------------- command-line errors
+# A command line that does not parse keeps the contract too: status 1, one
+# line on stderr, and with --json the one JSON object - for the top-level
+# parser and for every option of every command.
+
+def parse_refusal(capsys, prog: str, *args: str) -> str:
+    """As `refusal`, for a command line that does not parse (``prog`` is
+    the parser that refuses it)."""
+    for argv in (list(args), [*args, "--json"]):
+        assert main(argv) == 1, argv
+        captured = capsys.readouterr()
+        (line,) = captured.err.strip().splitlines()
+        assert line.startswith(f"{prog}: error: "), line
+        if "--json" in argv:
+            (out,) = captured.out.strip().splitlines()
+            report = json.loads(out)
+            assert report["ok"] is False and report["outputs"] == []
+            assert isinstance(report["seconds"], float)
+            assert line == f"{prog}: error: {report['error']}"
+        else:
+            assert captured.out == ""
+    return report["error"]
+
+
+def _subcommands() -> dict:
+    from lightspeed.cli import build_parser
+
+    parser = build_parser()
+    return next(a for a in parser._actions if a.dest == "command").choices
+
+
+SUBCOMMANDS = _subcommands()
+# Positionals that parse (the files need not exist: parsing fails first).
+POSITIONALS = {"compare": ["a.exr", "b.exr"], "demo": [], "bench": [], "plugin-path": []}
+
+
+def positionals(command: str) -> list[str]:
+    return POSITIONALS.get(command, ["shot.usda"])
+
+
+def test_no_command_at_all_is_refused_naming_the_commands(capsys):
+    message = parse_refusal(capsys, "lightspeed")
+    assert message == ("no command given; expected a command: info, render, demo, specialize, "
+                       "bake, preview, view, compare, bench, plugin-path")
+
+
+def test_an_unknown_command_is_refused_naming_it(capsys):
+    message = parse_refusal(capsys, "lightspeed", "rendr", "shot.usda")
+    assert message.startswith("argument command: invalid choice: 'rendr'")
+
+
+def test_an_option_before_the_command_is_refused_naming_it(capsys):
+    message = parse_refusal(capsys, "lightspeed", "--res", "8x8", "render", "shot.usda")
+    assert message.startswith("unrecognized arguments: --res (options follow the command")
+
+
+@pytest.mark.parametrize("command", sorted(SUBCOMMANDS))
+def test_every_command_refuses_an_unknown_option_naming_it(capsys, command):
+    message = parse_refusal(capsys, f"lightspeed {command}", command, *positionals(command),
+                            "--no-such-option")
+    assert message == "unrecognized arguments: --no-such-option"
+
+
+@pytest.mark.parametrize("command", sorted(c for c in SUBCOMMANDS if positionals(c)))
+def test_every_command_refuses_a_missing_stage_or_image_naming_it(capsys, command):
+    message = parse_refusal(capsys, f"lightspeed {command}", command)
+    expected = "image, reference" if command == "compare" else "stage"
+    assert message == f"the following arguments are required: {expected}"
+
+
+def _options(select) -> list[tuple[str, str, Any]]:
+    return [(name, option, action) for name, sub in sorted(SUBCOMMANDS.items())
+            for action in sub._actions if select(action)
+            for option in action.option_strings[:1] if option.startswith("--")]
+
+
+CHOICES = _options(lambda a: a.choices)
+VALUED = _options(lambda a: a.option_strings and a.nargs is None and a.const is None
+                  and a.dest != "help")
+
+
+@pytest.mark.parametrize("command, option, action", CHOICES,
+                         ids=[f"{c} {o}" for c, o, _ in CHOICES])
+def test_every_choice_option_refuses_a_value_outside_its_choices(capsys, command, option,
+                                                                  action):
+    message = parse_refusal(capsys, f"lightspeed {command}", command, *positionals(command),
+                            option, "not-a-choice")
+    assert message.startswith(f"argument {option}: invalid choice: 'not-a-choice' (choose "
+                              f"from {', '.join(repr(c) for c in action.choices)}")
+
+
+@pytest.mark.parametrize("command, option, action", VALUED,
+                         ids=[f"{c} {o}" for c, o, _ in VALUED])
+def test_every_option_refuses_a_missing_value_naming_it(capsys, command, option, action):
+    message = parse_refusal(capsys, f"lightspeed {command}", command, *positionals(command),
+                            option)
+    assert message == f"argument {option}: expected one argument"

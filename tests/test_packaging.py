@@ -56,11 +56,29 @@ def test_each_folder_is_a_lightspeed_subpackage():
 
 
 def test_plug_info_declares_a_python_plugin_rooted_at_the_package():
-    info = json.loads((REPO / "plugInfo.json").read_text())
+    info = json.loads((REPO / "plugin" / "plugInfo.json").read_text())
     (plugin,) = info["Plugins"]
     assert plugin["Type"] == "python"
     assert plugin["Name"] == "lightspeed"
-    assert (REPO / plugin["Root"] / "__init__.py").is_file()
+    assert plugin["Root"] == "."
+    assert (REPO / "plugin" / plugin["Root"] / "__init__.py").is_file()
+
+
+def test_the_checkout_plug_info_only_includes_the_package_declaration():
+    """One source of truth: the repository root's plugInfo.json is a Plug
+    Includes file naming the package folder, not a second declaration."""
+    assert json.loads((REPO / "plugInfo.json").read_text()) == {"Includes": ["plugin/"]}
+
+
+def test_the_build_is_pyproject_only():
+    assert not (REPO / "setup.py").exists()
+    assert (REPO / "pyproject.toml").is_file()
+
+
+def test_plugin_path_is_the_checkout_root_in_a_checkout():
+    from lightspeed import plug_info_directory
+
+    assert Path(plug_info_directory()).resolve() == REPO
 
 
 def test_plug_finds_and_loads_the_checkout_through_pxr_pluginpath(tmp_path):
@@ -73,10 +91,12 @@ def test_plug_finds_and_loads_the_checkout_through_pxr_pluginpath(tmp_path):
 def installed_wheel(tmp_path_factory) -> Path:
     """The project built into a wheel and unpacked as pip would install it."""
     out = tmp_path_factory.mktemp("wheel")
+    # -v: pip passes on what the build backend prints (its warnings too).
     build = subprocess.run([sys.executable, "-m", "pip", "wheel", str(REPO), "--no-deps",
-                            "--no-build-isolation", "-q", "-w", str(out)],
+                            "--no-build-isolation", "-v", "-w", str(out)],
                            capture_output=True, text=True, timeout=300)
     assert build.returncode == 0, build.stderr
+    (out / "build.log").write_text(build.stdout + build.stderr)
     (wheel,) = out.glob("*.whl")
     site = out / "site-packages"
     with zipfile.ZipFile(wheel) as archive:
@@ -84,11 +104,18 @@ def installed_wheel(tmp_path_factory) -> Path:
     return site
 
 
+def test_building_the_wheel_prints_no_deprecation_warning(installed_wheel):
+    log = (installed_wheel.parent / "build.log").read_text()
+    assert "Created wheel for lightspeed-usd" in log  # the backend's output is in the log
+    assert "DeprecationWarning" not in log and "deprecated" not in log.lower()
+
+
 def test_wheel_ships_the_plug_info_with_a_package_root(installed_wheel):
-    info = json.loads((installed_wheel / "lightspeed" / "plugInfo.json").read_text())
+    shipped = installed_wheel / "lightspeed" / "plugInfo.json"
+    info = json.loads(shipped.read_text())
     assert info["Plugins"][0]["Root"] == "."
-    checkout = json.loads((REPO / "plugInfo.json").read_text())
-    assert info["Plugins"][0]["Info"] == checkout["Plugins"][0]["Info"]  # the same declaration
+    # The same file as the checkout's package declaration, not a rewritten copy.
+    assert shipped.read_bytes() == (REPO / "plugin" / "plugInfo.json").read_bytes()
     for package in LAYOUT.values():
         assert (installed_wheel / package.replace(".", "/") / "__init__.py").is_file()
 

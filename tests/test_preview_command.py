@@ -108,3 +108,14 @@ def test_shadows_off_gives_a_brighter_image_than_shadows_on(capsys, shot, tmp_pa
         return read_exr_parts(str(out))["beauty"]["G"].mean()
     capsys.readouterr()
     assert mean("off") > mean("on")
+
+
+def test_json_seconds_is_the_commands_wall_seconds_as_in_every_command(capsys, shot, tmp_path):
+    """``seconds`` means what it means for render or bake: one number, the
+    command's wall time; the bake and GPU-open phases have their own key."""
+    code, report = preview(capsys, shot, tmp_path)
+    assert code == 0
+    assert isinstance(report["seconds"], float)
+    assert set(report["phase_seconds"]) == {"bake", "open"}
+    inside = sum(report["phase_seconds"].values()) + sum(report["first_image_seconds"].values())
+    assert report["seconds"] >= round(inside, 3) - 0.001  # the phases are part of the whole

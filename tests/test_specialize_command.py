@@ -107,3 +107,21 @@ def test_generated_glsl_does_not_depend_on_the_hash_seed(tmp_path):
         assert proc.returncode == 0, proc.stderr
         digests.add(proc.stdout.strip())
     assert len(digests) == 1
+
+
+def test_the_text_table_prints_whole_material_paths_in_aligned_columns(tmp_path, capsys):
+    long_path = "/World/Looks/Library_Of_Painted_Metals/Clearcoat_Variant_Number_07"
+    assert len(long_path) > 34  # once cut to 34 characters
+    stage = new_stage(tmp_path / "shot.usda")
+    add_top_camera(stage, 2.0, (8, 8))
+    add_quad(stage, "/World/A", 1.0, material=preview_material(stage, long_path, roughness=0.4))
+    add_quad(stage, "/World/B", 1.0, center=(2, 0), material=preview_material(
+        stage, "/World/Looks/Red", diffuseColor=(0.8, 0.1, 0.1)))
+    add_light(stage, "sphere", "/World/Bulb", (0, 0, 2), radius=0.2)
+    stage.Save()
+    assert main(["specialize", str(tmp_path / "shot.usda"), "--out", str(tmp_path / "glsl")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    header = next(line for line in lines if line.startswith("material "))
+    rows = [line for line in lines if line.startswith("/World/Looks/")]
+    assert sorted(row.split()[0] for row in rows) == sorted([long_path, "/World/Looks/Red"])
+    assert {len(row) for row in rows} == {len(header)}  # every column lines up
