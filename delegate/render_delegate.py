@@ -24,7 +24,7 @@ import concurrent.futures
 import os
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -111,6 +111,12 @@ class LightspeedRenderDelegate:
         self.session = None
         self.stale_reasons: list[str] = ["no bake yet"]
         self.bake_progress: tuple[str, float] = ("", 0.0)
+        # The latest (phase, fraction) of a shader compile - installing a
+        # bake compiles its programs on the host thread - kept after it ends;
+        # None before the first.  ``progress_listener``, when set, hears each
+        # report as it comes (on the host thread, inside the blocking compile).
+        self.compile_progress: tuple[str, float] | None = None
+        self.progress_listener: Callable[[str, float], None] | None = None
         self.paused = self.stopped = False
         self._executor = concurrent.futures.ThreadPoolExecutor(1, "lightspeed-bake")
         self._job: concurrent.futures.Future | None = None
@@ -362,6 +368,9 @@ class LightspeedRenderDelegate:
                 self._install(scene, fresh)
                 return
         self._stale_during_job = False
+        # This bake's progress from its first report on, not the last bake's
+        # end ("visibility 100%") until then.
+        self.bake_progress = ("starting", 0.0)
         work = lambda: self._bake(scene, settings, hashes, layer)  # noqa: E731
         if self.settings["lightspeed:bakeInBackground"]:
             self._job = self._executor.submit(work)
@@ -421,10 +430,17 @@ class LightspeedRenderDelegate:
             self.session.release()
             self.session = None
         self.scene, self.bake, self._static_aovs = scene, bake, None
+
+        def compile_progress(phase: str, fraction: float) -> None:
+            self.compile_progress = (phase, float(fraction))
+            if self.progress_listener is not None:
+                self.progress_listener(phase, float(fraction))
+
         self.session = PreviewSession(
             scene, bake, ctx=self.ctx, diagnostics=self.diagnostics,
             shadows=bool(self.settings["lightspeed:shadows"]),
-            coarse_shadows=bool(self.settings["lightspeed:coarseShadows"]))
+            coarse_shadows=bool(self.settings["lightspeed:coarseShadows"]),
+            progress=compile_progress)
         self._light_ids = {li.path: li.light_id for li in scene.lights}
         self._editable_values = {inp.param_path: inp.value for m in scene.materials.values()
                                  for node in m.nodes.values() for inp in node.inputs.values()

@@ -19,16 +19,30 @@ what the render delegate returns.  The pieces:
 * the status line: level reached, milliseconds per level, samples shaded,
   bake state (with a re-bake action and its progress).
 
-Everything Qt-free a test needs - fields, the heat map, the wipe - is a
-plain function here.
+**While a re-bake runs** (an edit the bake froze - camera, geometry, a
+material's static input - or a resolution or sample setting changed) the
+editor keeps working on the previous bake: the render delegate bakes in a
+background thread (always, in the editor: a bake on the GUI thread would
+freeze the window), the old preview keeps refining and taking light edits,
+and the status line says "re-baking: <phase> <n>% (showing the previous
+image)".  Installing the new bake compiles its shaders on the GUI thread;
+the delegate reports that compile's progress to `progress_listener`, which
+updates the status line and lets Qt repaint - and a paint then draws the
+last image shown, held by the viewport, never a blank or a half-built
+preview - until the new preview renders its first level.
+
+Everything Qt-free a test needs - fields, the heat map, the wipe, the status
+line's bake part, whether a window can open - is a plain function here.
 """
 from __future__ import annotations
 
 import os
+import sys
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom
@@ -130,13 +144,63 @@ def wipe(left: np.ndarray, right: np.ndarray, position: float) -> np.ndarray:
     return out
 
 
+SHOWING_PREVIOUS = "(showing the previous image)"
+NO_DISPLAY = ("no display: set DISPLAY (X11) or WAYLAND_DISPLAY; on a machine without one, "
+              "run it under a virtual X server (xvfb-run lightspeed view ...)")
+
+
+def _phase_percent(progress: tuple[str, float]) -> str:
+    phase, fraction = progress
+    return f"{phase or 'starting'} {100 * max(0.0, min(1.0, float(fraction))):.0f}%"
+
+
+def bake_status(state: str, bake_progress: tuple[str, float],
+                compile_progress: tuple[str, float] | None = None,
+                showing_previous: bool = False) -> str:
+    """The status line's bake part.
+
+    ``state`` is the render delegate's ``bake_state`` ("baking", "stale" or
+    "ready"), ``bake_progress`` its bake thread's latest (phase, fraction),
+    ``compile_progress`` the (phase, fraction) of a shader compile running
+    now (installing a bake), or None.  ``showing_previous``: the viewport
+    shows an image of an earlier bake meanwhile - a bake then is a
+    *re*-bake, and the line says which image is up."""
+    suffix = f" {SHOWING_PREVIOUS}" if showing_previous else ""
+    if compile_progress is not None:
+        return f"compiling shaders: {_phase_percent(compile_progress)}{suffix}"
+    if state == "baking":
+        verb = "re-baking" if showing_previous else "baking"
+        return f"{verb}: {_phase_percent(bake_progress)}{suffix}"
+    return "bake stale" if state == "stale" else "bake current"
+
+
+def display_problem(environ: Mapping[str, str] | None = None,
+                    platform: str | None = None) -> str | None:
+    """Why Qt could not open a window here, in one line, or None.
+
+    On Linux and the BSDs a window needs a display server: an X server
+    (``DISPLAY``) or a Wayland compositor (``WAYLAND_DISPLAY``).  Without
+    either Qt prints several lines and aborts the process, so `run_editor`
+    asks first.  ``QT_QPA_PLATFORM`` set is the user's own choice of Qt
+    platform, trusted as it is; Windows and macOS need no variable."""
+    environ = os.environ if environ is None else environ
+    platform = sys.platform if platform is None else platform
+    if platform.startswith(("win", "cygwin", "darwin")):
+        return None
+    if any(environ.get(key, "").strip()
+           for key in ("QT_QPA_PLATFORM", "DISPLAY", "WAYLAND_DISPLAY")):
+        return None
+    return NO_DISPLAY
+
+
 def require_qt():
-    """PySide6, or a clear error naming how to install it."""
+    """PySide6, or a one-line error naming the extra that installs it."""
     try:
         from PySide6 import QtCore, QtGui, QtWidgets
     except ImportError as exc:
-        raise LightspeedError("lightspeed view needs PySide6: pip install "
-                              f"'lightspeed-usd[viewer]' ({exc})") from None
+        raise LightspeedError("the light editor needs PySide6, which is not installed "
+                              f"({exc}): pip install 'lightspeed-usd[viewer]' (the viewer "
+                              "extra)") from None
     return QtCore, QtGui, QtWidgets
 
 
@@ -173,7 +237,7 @@ void main() {
 
 def build_editor(stage_path: str, *, camera: str | None = None,
                  resolution: tuple[int, int] | None = None, samples: int = 2,
-                 settings: dict[str, Any] | None = None):
+                 settings: dict[str, Any] | None = None, default_lights: str = "rig"):
     """The editor's main window for ``stage_path`` (a QApplication must
     exist; see `run_editor`)."""
     QtCore, QtGui, QtWidgets = require_qt()
@@ -185,8 +249,32 @@ def build_editor(stage_path: str, *, camera: str | None = None,
     from lightspeed.delegate.usd_scene_delegate import UsdSceneDelegate
     from lightspeed.lighting_layer import LightingLayer
 
+    class ViewportBuffer(RenderBuffer):
+        """The viewport's colour buffer: it follows the bake's size.
+
+        A host allocates its render buffers once, at the shot's size; a
+        re-bake at another resolution would then not fit the buffer the
+        render pass writes in the execute that installs it.  Like a Hydra
+        host's buffers, which are re-allocated when the render size
+        changes, this one re-allocates itself for an image of a new size."""
+
+        def write(self, pixels: np.ndarray, level: str, converged: bool) -> bool:
+            pixels = np.asarray(pixels)
+            if self.allocated and pixels.shape[:2] != (self.height, self.width) \
+                    and not self.is_mapped:
+                self.allocate(pixels.shape[1], pixels.shape[0], self.descriptor)
+            return super().write(pixels, level, converged)
+
     class PreviewViewport(QOpenGLWidget):
-        """The preview in Qt's GL context (see the module docstring)."""
+        """The preview in Qt's GL context (see the module docstring).
+
+        The image on screen is *held*: each paint of a rendered level keeps
+        the texture it drew (`_held`, the viewport's own, not the preview
+        session's), and a paint that cannot draw the current preview - a
+        new bake being installed, its shaders compiling, its first level not
+        rendered yet - draws the held one.  So an edit that re-bakes never
+        blanks the viewport: the previous image stays until the new bake's
+        first level replaces it."""
 
         frame_shown = QtCore.Signal(str, int)  # level, graph version shown
 
@@ -196,7 +284,14 @@ def build_editor(stage_path: str, *, camera: str | None = None,
             self.ctx = None
             self.delegate = None
             self.render_pass = None
-            self.color = RenderBuffer(COLOR)
+            self.color = ViewportBuffer(COLOR)
+            # Called with a shader compile's (phase, fraction) while it
+            # blocks this thread (the render delegate's progress_listener).
+            self.compile_listener: Callable[[str, float], None] | None = None
+            self.executing = False  # inside the render pass's execute
+            self.ticks_done = 0  # executions finished (or failed)
+            self._frame_session = None  # the preview session that rendered render_pass.level
+            self._held: tuple[Any, tuple[int, int]] | None = None  # (texture, size) last drawn
             self.exposure, self.gamma = 0.0, 1.0
             self.ocio = {"config": "", "display": "", "view": ""}
             self.compare_mode, self.wipe_position = "preview", 0.5
@@ -217,8 +312,13 @@ def build_editor(stage_path: str, *, camera: str | None = None,
             options = {"lightspeed:samples": samples, **(settings or {})}
             if resolution:
                 options["lightspeed:resolution"] = tuple(resolution)
+            # Always: a bake on this (the GUI) thread would freeze the window.
+            options["lightspeed:bakeInBackground"] = True
             self.delegate = LightspeedRenderDelegate(options, ctx=self.ctx)
-            scene = UsdSceneDelegate(self.lighting.stage, camera_path=camera,
+            # Set even where the delegate does not report compiles (yet).
+            self.delegate.progress_listener = self.compile_listener
+            scene = UsdSceneDelegate(self.lighting.stage,
+                                     camera_path=camera or self.lighting.defaults.camera_path,
                                      resolution=resolution, motion_samples=samples * samples)
             self.scene_delegate = scene
             self.render_pass = self.delegate.create_render_pass(scene)
@@ -228,36 +328,64 @@ def build_editor(stage_path: str, *, camera: str | None = None,
             self.timer.start(0)
 
         def tick(self) -> None:
-            """One bounded execution, Qt's context current."""
-            if self.render_pass is None:
+            """One bounded execution, Qt's context current.
+
+            Never re-entered: a compile reporting its progress lets Qt
+            process events - this timer's among them - in the middle of an
+            execute."""
+            if self.render_pass is None or self.executing:
                 return
             clock = time.perf_counter()
+            executions = self.render_pass.executions
+            self.executing = True
             self.makeCurrent()
             try:
                 self.render_pass.execute([AovBinding(COLOR, self.color)])
             finally:
                 self.doneCurrent()
+                self.executing = False
+                self.ticks_done += 1
             self.tick_seconds.append(time.perf_counter() - clock)
-            session = self.delegate.session
-            shown = None if session is None else (self.render_pass.level, session.graph._version)
+            delegate = self.delegate
+            session = delegate.session
+            if session is not None and self.render_pass.executions > executions:
+                self._frame_session = session  # its level is rendered: paintable
+            shown = None if session is None or session is not self._frame_session else \
+                (id(session), self.render_pass.level, session.graph._version)
             if shown is not None and shown != self._shown:
                 self._shown = shown  # repaint only a new image (settings repaint themselves)
                 self.update()
-            # Idle when converged; a notice (an edit) restarts the timer.
-            self.timer.setInterval(50 if self.render_pass.is_converged() else 0)
+            # Idle when converged, or when only a background bake is left to
+            # wait for (polled, not spun: the bake thread gets the CPU); a
+            # notice (an edit) restarts the timer.
+            waiting = delegate.get_render_stats()["bake_state"] == "baking" and (
+                session is None
+                or (self.render_pass.level == delegate.get_render_setting(
+                    "lightspeed:refinementLevel")
+                    and not self.scene_delegate.has_pending_changes()))
+            self.timer.setInterval(50 if waiting or self.render_pass.is_converged() else 0)
+
+        @property
+        def has_image(self) -> bool:
+            """Whether a rendered image is on screen (held; see the class)."""
+            return self._held is not None
 
         def paintGL(self) -> None:
             target = self.ctx.detect_framebuffer()  # Qt's, bound for this paint
             session = self.delegate.session if self.delegate is not None else None
-            texture = None
-            if session is not None and self.render_pass.level is not None:
+            # The current preview only when it rendered the level named and
+            # no execute is half-way (a paint from inside a compile).
+            live = not self.executing and session is not None and \
+                session is self._frame_session and self.render_pass.level is not None
+            if live:
                 texture = self._display_texture(session)  # binds its own target
+                self._held = (texture, (session.bake.width, session.bake.height))
+            texture, (w, h) = self._held if self._held is not None else (None, (0, 0))
             target.use()
             self.ctx.disable(self.ctx.BLEND)
             self.ctx.clear(0.1, 0.1, 0.1, 1.0)
             if texture is None:
-                return
-            w, h = self.delegate.bake.width, self.delegate.bake.height
+                return  # nothing rendered yet: the first bake runs
             scale = min(self.width() * self.devicePixelRatio() / w,
                         self.height() * self.devicePixelRatio() / h)
             vw, vh = int(w * scale), int(h * scale)
@@ -268,7 +396,8 @@ def build_editor(stage_path: str, *, camera: str | None = None,
             self.quad["u_display"] = 0
             self.quad["u_gamma"] = float(self.gamma)
             self.vao.render(self.ctx.TRIANGLE_STRIP, vertices=4)
-            self.frame_shown.emit(self.render_pass.level, session.graph._version)
+            if live:
+                self.frame_shown.emit(self.render_pass.level, session.graph._version)
 
         def _display_texture(self, session):
             from lightspeed.graph.display_transform import DisplayTransform
@@ -283,8 +412,9 @@ def build_editor(stage_path: str, *, camera: str | None = None,
                 self._display_key = key
             level = session.graph.levels[self.render_pass.level]
             self._display.run(level.resolve.image, 2.0 ** self.exposure)
-            if self.compare_mode == "preview" or self.reference is None:
-                return self._display.texture
+            if self.compare_mode == "preview" or self.reference is None or \
+                    self.reference.shape[:2] != (session.bake.height, session.bake.width):
+                return self._display.texture  # (a reference of an earlier bake's size: none)
             preview = self._display.read_rgb8()
             if self.compare_mode == "wipe":
                 self._display.run(self._reference_texture(), 2.0 ** self.exposure)
@@ -346,8 +476,13 @@ def build_editor(stage_path: str, *, camera: str | None = None,
         def __init__(self) -> None:
             super().__init__()
             self.setWindowTitle(f"Lightspeed - {stage_path}")
-            self.lighting = LightingLayer.open(stage_path)
+            self.lighting = LightingLayer.open(stage_path, camera=camera, resolution=resolution,
+                                               default_lights=default_lights)
             self.viewport = PreviewViewport(self.lighting, self)
+            self.viewport.compile_listener = self.show_compile_progress
+            self._last_pump = 0.0
+            # The listener's last report and the viewport's tick count then.
+            self._compile_report: tuple[tuple[str, float], int] | None = None
             self.viewport.setMinimumSize(320, 180)
             self.setCentralWidget(self.viewport)
             self._build_lights_dock()
@@ -687,19 +822,51 @@ def build_editor(stage_path: str, *, camera: str | None = None,
             self.viewport.update()
 
         # ----------------------------------------------------- status
+        def show_compile_progress(self, phase: str, fraction: float) -> None:
+            """The render delegate's ``progress_listener``: a shader compile
+            (installing a bake) has reached ``phase``, ``fraction`` done.
+
+            The compile blocks this thread, so the status line is set here
+            and Qt gets to repaint (at most every 30 ms): user input is held
+            back - no edit lands in a half-installed bake - and the viewport
+            draws its held image (`PreviewViewport`).  The report stands
+            until the viewport's execute (the install) is over."""
+            self._compile_report = ((str(phase), float(fraction)), self.viewport.ticks_done)
+            self.refresh_status()
+            now = time.perf_counter()
+            if now - self._last_pump < 0.03 and fraction < 1.0:
+                return
+            self._last_pump = now
+            QtWidgets.QApplication.processEvents(QtCore.QEventLoop.ExcludeUserInputEvents)
+            if self.viewport.executing:
+                self.viewport.makeCurrent()  # painting may have made another context current
+
         def refresh_status(self) -> None:
+            """The status line: the bake's part (`bake_status`), then the
+            preview's level, times and samples, and the reference's state.
+
+            A shader compile shows while it runs: the listener's report
+            until the execute it came from is over, else the delegate's
+            ``compile_progress`` while an execute runs (the compile blocks
+            this thread, so outside an execute none runs - the attribute
+            keeps the last compile's end)."""
             delegate, render_pass = self.viewport.delegate, self.viewport.render_pass
             if delegate is None:
                 return
+            compile_progress = None
+            report = self._compile_report
+            if report is not None and report[1] == self.viewport.ticks_done:
+                compile_progress = report[0]
+            elif self.viewport.executing:
+                compile_progress = getattr(delegate, "compile_progress", None)
             stats = delegate.get_render_stats()
-            if stats["bake_state"] == "baking":
-                phase = stats["bake_progress"]
-                bake = f"baking: {phase['phase']} {100 * phase['fraction']:.0f}%"
-            else:
-                bake = "bake stale" if stats["bake_state"] == "stale" else "bake current"
-            parts = [bake]
+            progress = stats["bake_progress"]
+            parts = [bake_status(stats["bake_state"], (progress["phase"], progress["fraction"]),
+                                 compile_progress, self.viewport.has_image)]
             if delegate.session is not None:
                 shaded = delegate.session.graph.samples_shaded
+                if shaded < self._last_samples:
+                    self._last_samples = 0  # a new bake's preview counts afresh
                 levels = ", ".join(f"{k} {1000 * v:.0f} ms" for k, v in
                                    render_pass.last_seconds.items() if k != "total")
                 parts += [f"level {render_pass.level}"
@@ -711,6 +878,12 @@ def build_editor(stage_path: str, *, camera: str | None = None,
             self.status.setText("  |  ".join(parts))
 
         def closeEvent(self, event) -> None:
+            if self.viewport.executing:
+                # Asked from inside a compile (its progress lets Qt process
+                # events): close once the execute is over.
+                event.ignore()
+                QtCore.QTimer.singleShot(0, self.close)
+                return
             self._status_timer.stop()
             if self._listener is not None:
                 self._listener.Revoke()
@@ -722,12 +895,23 @@ def build_editor(stage_path: str, *, camera: str | None = None,
 
 
 def run_editor(stage_path: str, *, camera: str | None = None,
-               resolution: tuple[int, int] | None = None, samples: int = 2) -> int:
-    """`lightspeed view`: the editor until its window closes."""
+               resolution: tuple[int, int] | None = None, samples: int = 2,
+               default_lights: str = "rig") -> int:
+    """`lightspeed view`: the editor until its window closes.
+
+    Without PySide6 or without a display this raises a one-line
+    `LightspeedError` (see `require_qt`, `display_problem`) before Qt is
+    started: Qt itself would abort the process with several lines."""
     QtCore, QtGui, QtWidgets = require_qt()
+    app = QtWidgets.QApplication.instance()
+    if app is None:
+        problem = display_problem()
+        if problem is not None:
+            raise LightspeedError(problem)
     set_default_surface_format()
-    app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
-    window = build_editor(stage_path, camera=camera, resolution=resolution, samples=samples)
+    app = app or QtWidgets.QApplication([])
+    window = build_editor(stage_path, camera=camera, resolution=resolution, samples=samples,
+                          default_lights=default_lights)
     window.resize(1400, 800)
     window.show()
     return app.exec()

@@ -175,3 +175,74 @@ def test_the_compare_modes_show_the_reference_beside_the_preview(session):
     assert same_side < 4.0
     assert np.abs(wipe[:, :half - 10] - shown[:, :half - 10]).mean() > same_side
     assert np.abs(session["heat_map"].astype(int) - shown).mean() > 5.0
+
+
+# ------------------------------------------ `lightspeed view` cannot open
+# Without a display Qt prints several lines and aborts the process; without
+# PySide6 nothing can start.  Either is one line from the command, status 1
+# (and, with --json, the one JSON object with ok false) - no X server here.
+DISPLAY_VARIABLES = ("DISPLAY", "WAYLAND_DISPLAY", "QT_QPA_PLATFORM")
+_RUN_CLI = "import sys; from lightspeed.cli import main; sys.exit(main(sys.argv[1:]))"
+_RUN_CLI_WITHOUT_PYSIDE6 = ("import sys; sys.modules['PySide6'] = None; "  # import fails
+                            "from lightspeed.cli import main; sys.exit(main(sys.argv[1:]))")
+
+
+def _view_without_a_display(stage: str, *options: str, program: str = _RUN_CLI):
+    env = {k: v for k, v in os.environ.items() if k not in DISPLAY_VARIABLES}
+    return subprocess.run([sys.executable, "-c", program, "view", stage, *options],
+                          capture_output=True, text=True, timeout=300, env=env)
+
+
+@pytest.fixture(scope="module")
+def tiny_stage(tmp_path_factory) -> str:
+    """A stage file (the command fails before opening it)."""
+    path = tmp_path_factory.mktemp("view") / "tiny.usda"
+    path.write_text('#usda 1.0\n\ndef Xform "World"\n{\n}\n')
+    return str(path)
+
+
+def test_view_without_a_display_fails_in_one_line_naming_the_variables(tiny_stage):
+    pytest.importorskip("PySide6", reason="without PySide6 the command names the extra instead")
+    run = _view_without_a_display(tiny_stage)
+    assert run.returncode == 1, run.stderr
+    assert run.stdout == ""
+    lines = run.stderr.splitlines()
+    assert len(lines) == 1, run.stderr
+    assert lines[0].startswith("lightspeed view: error: no display: set DISPLAY (X11) or "
+                               "WAYLAND_DISPLAY")
+    assert "qt.qpa" not in run.stderr  # Qt was never started
+
+
+def test_view_without_a_display_with_json_prints_one_object_with_ok_false(tiny_stage):
+    pytest.importorskip("PySide6", reason="without PySide6 the command names the extra instead")
+    run = _view_without_a_display(tiny_stage, "--json")
+    assert run.returncode == 1, run.stderr
+    assert len(run.stderr.splitlines()) == 1, run.stderr
+    lines = run.stdout.splitlines()
+    assert len(lines) == 1, run.stdout
+    result = json.loads(lines[0])
+    assert result["ok"] is False and result["outputs"] == []
+    assert result["error"].startswith("no display: ")
+
+
+def test_view_without_pyside6_fails_in_one_line_naming_the_viewer_extra(tiny_stage):
+    for options in ((), ("--json",)):
+        run = _view_without_a_display(tiny_stage, *options, program=_RUN_CLI_WITHOUT_PYSIDE6)
+        assert run.returncode == 1, run.stderr
+        lines = run.stderr.splitlines()
+        assert len(lines) == 1, run.stderr
+        assert lines[0].startswith("lightspeed view: error: the light editor needs PySide6")
+        assert "pip install 'lightspeed-usd[viewer]'" in lines[0]
+        if options:
+            assert json.loads(run.stdout)["ok"] is False
+
+
+def test_display_problem_asks_for_a_display_only_where_qt_needs_one():
+    from lightspeed.light_editor import NO_DISPLAY, display_problem
+
+    assert display_problem({}, "linux") == NO_DISPLAY
+    assert display_problem({"DISPLAY": " "}, "linux") == NO_DISPLAY  # blank is unset
+    assert display_problem({"DISPLAY": ":0"}, "linux") is None
+    assert display_problem({"WAYLAND_DISPLAY": "wayland-0"}, "linux") is None
+    assert display_problem({"QT_QPA_PLATFORM": "vnc"}, "linux") is None  # the user's choice
+    assert display_problem({}, "darwin") is None and display_problem({}, "win32") is None
