@@ -1,2 +1,2 @@
-"""Visibility, the reference (final-frame) renderer and, later, the bake of the
-deep and indirect framebuffers (DESIGN.md sections 3.4-3.5)."""
+"""Visibility, the reference (final-frame) renderer and the bake of the
+deep and indirect framebuffers (docs/architecture.md sections 3.4-3.5)."""

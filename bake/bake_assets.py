@@ -1,6 +1,6 @@
 """The bake on disk: a USD layer beside the shot and the assets it references.
 
-DESIGN.md section 3.5.  Beside ``/dir/shot.usda`` a bake writes
+docs/architecture.md section 3.5.  Beside ``/dir/shot.usda`` a bake writes
 
 * ``/dir/shot.lightspeed.usda`` - a USD layer holding only ``/Lightspeed``
   (so a pipeline can sublayer it into the shot without clashing), with one
@@ -131,7 +131,7 @@ class BakeInfo:
 
 @dataclass
 class BakeStatus:
-    """Whether a bake matches the current inputs (DESIGN.md section 3.5: a
+    """Whether a bake matches the current inputs (docs/architecture.md section 3.5: a
     stale bake is detected, never silently used).  ``changed`` lists the
     input names whose hash differs, was added or was removed; ``problem``
     says why a bake whose inputs match cannot be used (corrupt or edited

@@ -1,6 +1,6 @@
 """The bake, end to end: a frozen Scene in, a `ShotBake` out.
 
-Paper chapters 3.4 and 4, DESIGN.md sections 3.4-3.5.  Read `bake_shot`
+Paper chapters 3.4 and 4, docs/architecture.md sections 3.4-3.5.  Read `bake_shot`
 top to bottom; each step is one module:
 
 1. visibility (`visibility.py`): the reference renderer's camera samples and
@@ -350,7 +350,7 @@ def _centroid_opacity(shading: HitShading, mesh: int, count: int, bucket: int) -
 
 
 def _graph_description(scene: Scene, dfb: DeepFramebuffer, variants: list[LightVariant]) -> dict:
-    """The computation graph this shot needs (DESIGN.md section 3.6): a shade
+    """The computation graph this shot needs (docs/architecture.md section 3.6): a shade
     node per material block and light variant, a background node only with
     a dome light, a shadow-map node only for lights that cast shadows, the
     resolve and the display transform."""

@@ -1,6 +1,6 @@
 """Visibility samples and the camera rays through them.
 
-DESIGN.md section 3.4, visibility samples: per pixel S x S stratified jittered
+docs/architecture.md section 3.4, visibility samples: per pixel S x S stratified jittered
 film positions, each with a time in the shutter and a lens position.  The time
 and lens strata are permuted independently per pixel, so motion blur and depth
 of field integrate like a film renderer's (every pixel sees every time

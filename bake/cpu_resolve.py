@@ -1,6 +1,6 @@
 """The CPU resolve: shade the bake's shading samples in numpy and resolve the IFB.
 
-DESIGN.md section 5, oracle step 3: the preview at full refinement must
+docs/architecture.md section 5, oracle step 3: the preview at full refinement must
 equal the reference render over the same visibility samples.  This module
 computes that preview on the CPU in two ways:
 

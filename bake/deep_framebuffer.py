@@ -1,6 +1,6 @@
 """The deep framebuffer: the cached static values of every shading sample.
 
-Paper chapters 3.2 and 3.4, DESIGN.md section 3.4.  Each material's static
+Paper chapters 3.2 and 3.4, docs/architecture.md section 3.4.  Each material's static
 program (from the specializing compiler) runs once over the material's
 shading samples; what it writes - the values the dynamic program reads - is
 stored per shading sample in the material's channel layout.  Compression then

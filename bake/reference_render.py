@@ -1,7 +1,7 @@
 """The reference (final-frame) renderer: what every preview is measured against.
 
 Lighting artists judge the preview by how closely it matches the final frame
-(DESIGN.md section 5, oracle step 3), so this renderer implements the UsdLux
+(docs/architecture.md section 5, oracle step 3), so this renderer implements the UsdLux
 and UsdPreviewSurface semantics directly and simply:
 
 1. visibility samples (S x S per pixel, `camera_rays.py`) become hit lists

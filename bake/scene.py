@@ -1,6 +1,6 @@
 """The scene snapshot: what a frozen shot says, as plain data with no USD types.
 
-DESIGN.md section 3.1.  `delegate/` fills a `Scene` from a `Usd.Stage` at one
+docs/architecture.md section 3.1.  `delegate/` fills a `Scene` from a `Usd.Stage` at one
 frame over the camera's shutter interval; `bake/` (the reference renderer, and
 later the deep- and indirect-framebuffer bake) consumes it.  Living here, the
 contract can be imported by both without a cycle, and nothing in it needs

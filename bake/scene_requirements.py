@@ -1,7 +1,7 @@
 """Model only what a scene requires: what a bake generated, feature by feature.
 
 Paper chapters 3-4 and 6 (the computation graph is "automatically generated
-for the features of a specific scene during preprocessing"), DESIGN.md 3.6.
+for the features of a specific scene during preprocessing"), docs/architecture.md 3.6.
 A shot without motion blur, transparency, textures or shadows must cost
 nothing for them.  `scene_requirements` puts, side by side, what the *scene*
 uses - judged from the scene description alone - and what the *bake*

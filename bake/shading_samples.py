@@ -1,6 +1,6 @@
 """Shading samples: where the bake shades, decoupled from where it samples visibility.
 
-DESIGN.md section 3.4; paper chapter 4 (REYES's micropolygons, which shading
+docs/architecture.md section 3.4; paper chapter 4 (REYES's micropolygons, which shading
 samples replace).  Visibility is supersampled - S x S samples per pixel, each
 with its own time and lens position - but shading need not be: hits are
 grouped, and each group is shaded once at a representative hit whose colour

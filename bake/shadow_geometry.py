@@ -1,6 +1,6 @@
 """Shadow geometry: the shot's triangles for shadow maps and shadow linking.
 
-Paper section 6.1, DESIGN.md section 3.4.  Lights move in the preview but
+Paper section 6.1, docs/architecture.md section 3.4.  Lights move in the preview but
 geometry does not, so the bake keeps every mesh's triangles in render space
 (camera-relative, the space the deep framebuffer's positions are in) at the
 shading reference time, each tagged with its prim id - a light's shadow link

@@ -1,6 +1,6 @@
 """Baking a shot: from a frozen Scene to the data the preview re-shades.
 
-Paper chapters 3.4 and 4, DESIGN.md sections 3.4-3.5.  One bake, read top to
+Paper chapters 3.4 and 4, docs/architecture.md sections 3.4-3.5.  One bake, read top to
 bottom:
 
 1. visibility: the reference renderer's camera samples and hit lists
@@ -84,6 +84,6 @@ class ShotBake:
     shadow_geometry: ShadowGeometry
     shaders: dict[str, MaterialShaders]  # by DFB block material
     light_variants: dict[str, list[str]]  # variant key -> light prim paths
-    graph: dict  # the computation graph description (DESIGN.md section 3.6)
+    graph: dict  # the computation graph description (docs/architecture.md section 3.6)
     input_hashes: dict[str, str]  # input name -> content hash (staleness)
     stats: dict = field(default_factory=dict)

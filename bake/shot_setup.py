@@ -1,6 +1,6 @@
 """What the reference render and the bake set up the same way for a frame.
 
-DESIGN.md section 3.4: the bake reuses the reference renderer's visibility
+docs/architecture.md section 3.4: the bake reuses the reference renderer's visibility
 so that differences between the preview and the final frame isolate shading
 approximations.  Both therefore start here - render space, the ray tracer,
 the materials and lights lowered to IR, the shading services - and trace the

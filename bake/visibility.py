@@ -1,6 +1,6 @@
 """Visibility: camera samples to front-to-back hit lists.
 
-Paper chapter 4 (RenderMan's visible point lists) and DESIGN.md section 3.4.
+Paper chapter 4 (RenderMan's visible point lists) and docs/architecture.md section 3.4.
 Each visibility sample's ray collects the surfaces it passes through, nearest
 first, until the accumulated opacity reaches the threshold:
 

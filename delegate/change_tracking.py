@@ -1,4 +1,4 @@
-"""Dirty bits and the change tracker (Hydra's HdChangeTracker, DESIGN.md 3.7).
+"""Dirty bits and the change tracker (Hydra's HdChangeTracker, docs/architecture.md 3.7).
 
 A Hydra scene delegate never pushes data into the renderer: it marks prims
 dirty with bits that say *what* changed, and the render delegate pulls the

@@ -63,7 +63,7 @@ def bound_material(prim: Usd.Prim, purposes: tuple[str, ...]) -> UsdShade.Materi
 
 
 def plain_value(value: Any, attr_path: str, diagnostics: Diagnostics) -> Any:
-    """A USD attribute value as plain Python / numpy (DESIGN.md 3.1): Gf
+    """A USD attribute value as plain Python / numpy (docs/architecture.md 3.1): Gf
     vectors become float tuples, matrices nested tuples, tokens and strings
     str, assets their resolved absolute path ("" with a warning if missing)."""
     if value is None:

@@ -1,4 +1,4 @@
-"""AOVs and their render buffers (HdAovDescriptor, HdRenderBuffer, DESIGN.md 3.7).
+"""AOVs and their render buffers (HdAovDescriptor, HdRenderBuffer, docs/architecture.md 3.7).
 
 A Hydra host asks for outputs by AOV name and binds each to a render buffer
 it owns; the render pass writes the buffer and the host maps it to read the

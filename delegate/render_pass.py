@@ -1,4 +1,4 @@
-"""The render pass (HdRenderPass, DESIGN.md 3.7): one bounded step per call.
+"""The render pass (HdRenderPass, docs/architecture.md 3.7): one bounded step per call.
 
 A host's redraw calls `execute` with the AOVs it wants bound to its render
 buffers, then shows what they hold; it keeps calling while `is_converged`

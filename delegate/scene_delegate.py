@@ -1,5 +1,5 @@
 """The scene delegate interface: how any host feeds the render delegate
-(Hydra's HdSceneDelegate, DESIGN.md 3.7).
+(Hydra's HdSceneDelegate, docs/architecture.md 3.7).
 
 Hydra separates the scene (a scene delegate answers queries by prim id) from
 the renderer (a render delegate pulls what it needs on sync).  Lightspeed

@@ -1,5 +1,5 @@
 """The USD scene delegate: a `Usd.Stage` behind the `SceneDelegate`
-interface, its edits turned into dirty bits (UsdImagingDelegate, DESIGN.md 3.7).
+interface, its edits turned into dirty bits (UsdImagingDelegate, docs/architecture.md 3.7).
 
 Follow a light edit in from the host:
 

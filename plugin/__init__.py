@@ -3,7 +3,7 @@ Hydra-style render delegate (Ragan-Kelley et al., "The Lightspeed Automatic
 Interactive Lighting Preview System").
 
 `plugin/` is the package root of `lightspeed`; the other top-level folders are
-its subpackages (DESIGN.md section 2).  Importing the package registers it with
+its subpackages (docs/architecture.md section 2).  Importing the package registers it with
 USD's Plug registry, so a host that imports `lightspeed` finds it by name even
 when `PXR_PLUGINPATH_NAME` does not point at it.
 """

@@ -1,6 +1,6 @@
 """The interactive light editor: `lightspeed view STAGE` (issue 7).
 
-A host like any other (DESIGN.md 3.7): it edits the stage through the Usd
+A host like any other (docs/architecture.md 3.7): it edits the stage through the Usd
 API - every edit into the lighting layer (lighting_layer.py) - and draws
 what the render delegate returns.  The pieces:
 

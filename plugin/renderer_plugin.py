@@ -1,5 +1,5 @@
 """The renderer plugin and its registry (HdRendererPlugin and
-HdRendererPluginRegistry, DESIGN.md 3.7).
+HdRendererPluginRegistry, docs/architecture.md 3.7).
 
 Hydra finds renderers through USD's Plug: a plugin's `plugInfo.json`
 declares a type with ``bases``, a ``displayName`` and a ``priority``, and

@@ -1,8 +1,8 @@
 """``lightspeed bench``: speed against accuracy, measured in one run.
 
 A lighting artist trades accuracy for speed with a handful of knobs: the
-refinement level (paper 6.2), the shading rate (3.4), the visibility
-samples per pixel, the shadow-map size (5.4) and whether the light cache
+refinement level (paper 5.2), the shading rate (3.4), the visibility
+samples per pixel, the shadow-map size (6.1) and whether the light cache
 (5.3) is used.  This harness walks a grid of them on one stage and, for
 every cell, measures
 

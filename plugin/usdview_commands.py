@@ -1,4 +1,4 @@
-"""What the usdview plugin's commands do, without usdview (DESIGN.md 3.7).
+"""What the usdview plugin's commands do, without usdview (docs/architecture.md 3.7).
 
 `usdview_scripts/lightspeed_usdview` is the thin shell usdview loads (a
 `PluginContainer`); everything it calls lives here, written against the few

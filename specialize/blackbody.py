@@ -1,4 +1,4 @@
-"""Blackbody colour for UsdLux `inputs:colorTemperature` (DESIGN.md section 4).
+"""Blackbody colour for UsdLux `inputs:colorTemperature` (docs/architecture.md section 4).
 
 `blackbody_rgb` reproduces `pxr.UsdLux.BlackbodyTemperatureAsRgb` -- the
 function USD ships -- without importing pxr: linear Rec.709 RGB normalised

@@ -1,4 +1,4 @@
-"""Cache compression (paper section 3.4, DESIGN.md section 3.4).
+"""Cache compression (paper section 3.4, docs/architecture.md section 3.4).
 
 Static analysis is conservative; the data is not.  After the bake has run a
 material's static program over every shading sample of the frame, each

@@ -1,7 +1,7 @@
 """Errors and warnings every part of Lightspeed reports in one vocabulary.
 
 Bad input must produce one clear line that names the file, prim or attribute at
-fault (DESIGN.md section 3.1: "anything unsupported is reported once, by prim
+fault (docs/architecture.md section 3.1: "anything unsupported is reported once, by prim
 path").  This module is the leaf of the dependency graph (`specialize/` imports
 nothing of ours), so every other package can raise and collect through it.
 """

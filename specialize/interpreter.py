@@ -1,6 +1,6 @@
 """The numpy interpreter of the shading IR: the oracle back-end.
 
-DESIGN.md section 3.2: it is vectorized over arrays of shading points, with
+docs/architecture.md section 3.2: it is vectorized over arrays of shading points, with
 masks for divergent control flow, and runs large inputs in chunks so memory
 stays bounded.  It executes the full program for the reference render and (in
 the bake) the static part of a specialized program.

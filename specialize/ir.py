@@ -1,9 +1,9 @@
 """The shading IR: a small typed language with structured control flow.
 
-DESIGN.md section 3.2; paper chapter 3.  Every material on a stage and every
+docs/architecture.md section 3.2; paper chapter 3.  Every material on a stage and every
 UsdLux light is lowered to this IR once.  Two back-ends execute it: the numpy
-interpreter (`interpreter.py`, the oracle and the bake-time engine) and, later,
-GLSL generation for the dynamic part.  The specializing compiler (paper section
+interpreter (`interpreter.py`, the oracle and the bake-time engine) and GLSL
+generation for the dynamic part (`glsl_codegen.py`).  The specializing compiler (paper section
 3.1) builds its dependence graph directly from these nodes, so the IR keeps
 data and control dependences explicit:
 
@@ -42,7 +42,7 @@ class IRType:
     """A value type: its name, number of float components and role.
 
     Colour, point, vector and normal are all three floats but stay distinct
-    so that transforms treat each correctly (DESIGN.md section 3.2).
+    so that transforms treat each correctly (docs/architecture.md section 3.2).
     """
 
     name: str

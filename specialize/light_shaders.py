@@ -10,7 +10,7 @@ light sample ``k`` of ``K``:
   ``f(L) Cl (N.L)`` estimates the reflected radiance;
 * ``light_diffuse`` / ``light_specular`` - the UsdLux lobe multipliers.
 
-Semantics (DESIGN.md section 4, the usdLux schema of usd-core 26.11):
+Semantics (docs/architecture.md section 4, the usdLux schema of usd-core 26.11):
 ``Le = intensity * 2^exposure * color * blackbody(colorTemperature)`` when
 colour temperature is enabled, divided by the light's world-space area when
 ``normalize`` is on (distant lights: by ``pi sin^2(theta_max)``, or

@@ -1,6 +1,6 @@
 """The UsdShade shader ids Lightspeed can lower to its shading IR.
 
-DESIGN.md section 3.2: each node's implementation is written once, in the IR
+docs/architecture.md section 3.2: each node's implementation is written once, in the IR
 (`specialize/usdshade_nodes.py`).  The scene sync consults this list to report
 unsupported shader prims by path without knowing how the nodes are built.
 """

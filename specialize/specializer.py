@@ -1,5 +1,5 @@
 """The specializing compiler: split a surface program into static and dynamic
-halves (paper chapter 3; DESIGN.md section 3.3).
+halves (paper chapter 3; docs/architecture.md section 3.3).
 
 Given a material's full IR program and the set of *dynamic* inputs - every
 light value (``L``, ``Cl``, ...: the light loop) plus the material parameters
@@ -95,7 +95,7 @@ class SpecializationStats:
 
 @dataclass
 class SpecializedProgram:
-    """What the compiler returns for one material (DESIGN.md section 3.3)."""
+    """What the compiler returns for one material (docs/architecture.md section 3.3)."""
 
     name: str
     source: str

@@ -1,4 +1,4 @@
-"""Texture loading and filtered lookup for `UsdUVTexture` (DESIGN.md section 4).
+"""Texture loading and filtered lookup for `UsdUVTexture` (docs/architecture.md section 4).
 
 Semantics follow the `UsdUVTexture` definition in usd-core's
 `usdShaders/resources/shaders/shaderDefs.usda`:

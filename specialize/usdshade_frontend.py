@@ -1,6 +1,6 @@
 """Front-end: lower a UsdShade material network to shading IR programs.
 
-DESIGN.md section 3.2, front-end 1.  A material arrives as plain data shaped
+docs/architecture.md section 3.2, front-end 1.  A material arrives as plain data shaped
 like `lightspeed.bake.scene.Material` (shader nodes, their inputs with values
 or connections, the surface terminal); this package imports nothing else of
 ours, so the network is read by attribute access only.

@@ -1,6 +1,6 @@
 """UsdPreviewSurface and its pattern nodes, written once in the shading IR.
 
-DESIGN.md sections 3.2 and 4.  Each function emits the IR of one UsdShade node
+docs/architecture.md sections 3.2 and 4.  Each function emits the IR of one UsdShade node
 type given IR expressions for its inputs (already resolved by the front-end:
 a connection becomes the upstream node's expression, a value becomes a
 `Param` carrying the USD attribute path).  Input names, types and defaults

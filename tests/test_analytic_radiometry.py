@@ -3,7 +3,7 @@
 Every test renders a real USD stage - a Lambertian plane of albedo rho seen
 straight down by an orthographic camera - and compares pixels with
 ``rho / pi * E(x)``, where E is the irradiance the UsdLux semantics
-(DESIGN.md section 4) deliver at the point the pixel sees.  Lights have
+(docs/architecture.md section 4) deliver at the point the pixel sees.  Lights have
 ``inputs:specular = 0`` so the plane is exactly Lambertian.  Tolerance: 1%
 at the sample counts used (S = 8 visibility samples per axis and 8-16 light
 samples per shading point).

@@ -1,4 +1,4 @@
-"""The bake on disk (bake/bake_assets.py, DESIGN.md section 3.5).
+"""The bake on disk (bake/bake_assets.py, docs/architecture.md section 3.5).
 
 Synthetic bakes built from random arrays go through the writer and the reader:
 every array must come back bit for bit, several bakes must live side by side,

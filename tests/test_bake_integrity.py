@@ -1,5 +1,5 @@
 """A bake is used only when it is the bake asked for, whole and as written
-(DESIGN.md section 3.5; bake/bake_assets.py, bake/input_hashes.py).
+(docs/architecture.md section 3.5; bake/bake_assets.py, bake/input_hashes.py).
 
 * **Identity**: every setting that changes what a bake holds is part of its
   name, so bakes of other settings live side by side instead of replacing

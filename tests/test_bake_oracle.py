@@ -1,4 +1,4 @@
-"""Oracle step 3 (DESIGN.md section 5) on the CPU: the bake resolved through
+"""Oracle step 3 (docs/architecture.md section 5) on the CPU: the bake resolved through
 its indirect framebuffer equals the reference render over the same
 visibility samples.
 

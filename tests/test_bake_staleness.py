@@ -1,5 +1,5 @@
 """Input hashes and stale-bake detection (bake/input_hashes.py, bake_status,
-open_fresh_bake; DESIGN.md section 3.5).
+open_fresh_bake; docs/architecture.md section 3.5).
 
 A real small stage - a textured ground under an orthographic camera, a key
 light and a textured rect light - is synced, its input hashes are recorded in

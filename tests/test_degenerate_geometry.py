@@ -56,7 +56,7 @@ S = 2
 RES = (16, 16)
 VIEW = 4.0
 FILTER = PixelFilter("box", 1.0)
-# Oracle step 3 (DESIGN.md section 5): per-sample shading, shadows off.
+# Oracle step 3 (docs/architecture.md section 5): per-sample shading, shadows off.
 ORACLE_RTOL = 1e-5
 SLIVER_LENGTH, SLIVER_HEIGHT, SLIVER_Y, SLIVER_Z = 2e5, 0.2, 0.25, 0.05
 # Two float32 ulps at 1e5 of position error, irradiance from 2.5 units.

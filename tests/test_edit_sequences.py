@@ -1,5 +1,5 @@
 """Any sequence of light edits leaves the preview equal to a fresh session of
-the edited stage (the promise of paper chapter 1; DESIGN.md section 5's
+the edited stage (the promise of paper chapter 1; docs/architecture.md section 5's
 oracle for the light cache).
 
 A hypothesis state machine edits a real USD stage the ways a lighting

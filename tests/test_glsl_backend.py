@@ -1,5 +1,5 @@
 """The GLSL back-end (specialize/glsl_codegen.py, gpu_evaluator.py) against
-its oracle, the numpy interpreter (DESIGN.md section 5, step 2).
+its oracle, the numpy interpreter (docs/architecture.md section 5, step 2).
 
 Every test runs the *same* IR program both ways - GLSL on llvmpipe through
 EGL, and `run_program` on the same channels - and compares.  Tolerances:
@@ -959,7 +959,7 @@ def _textured_material(texture: str) -> Material:
 
 @pytest.mark.parametrize("compressed", [False, True], ids=["raw", "compressed"])
 def test_static_numpy_plus_dynamic_glsl_equals_the_full_program(gpu, files, compressed):
-    """DESIGN.md section 5, step 2, for a textured UsdPreviewSurface with
+    """docs/architecture.md section 5, step 2, for a textured UsdPreviewSurface with
     editable roughness and metallic, edited after the bake."""
     from lightspeed.specialize.cache_compression import compress
     from lightspeed.specialize.specializer import specialize

@@ -1,4 +1,4 @@
-"""The indirect framebuffer (paper chapter 4, DESIGN.md section 3.4): per
+"""The indirect framebuffer (paper chapter 4, docs/architecture.md section 3.4): per
 pixel, (shading sample, weight) entries that fold the pixel filter and
 front-to-back transparency; coalesced, culled, sorted by weight."""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The numpy interpreter of the shading IR (DESIGN.md sections 3.2 and 5.1).
+"""The numpy interpreter of the shading IR (docs/architecture.md sections 3.2 and 5.1).
 
 Specification tests over literal shading points (`ShadingPoints` with literal
 arrays, the real context): masked control flow, loops with per-lane break and

@@ -2,7 +2,7 @@
 
 Every extreme is checked twice.  On whole images, the GPU preview at its
 final level and the CPU reference render - both with shadows off, over the
-same visibility samples, per-sample shading (oracle step 3 of DESIGN.md
+same visibility samples, per-sample shading (oracle step 3 of docs/architecture.md
 section 5) - give finite images that agree to ~1e-5, with nothing reported
 non-finite on the way; one baked shot serves every case through live
 `PreviewSession` edits.  And where the value is derivable in closed form it
@@ -254,7 +254,7 @@ def test_an_exposure_whose_radiance_overflows_float32_is_refused(top):
 @pytest.mark.parametrize("exposure", [-30.0, 30.0])
 def test_a_camera_exposure_of_30_stops_scales_preview_and_reference_alike(tmp_path, exposure):
     """The camera's exposure is the image's scale, 2^e at the default ISO,
-    time and f-stop (DESIGN.md 4): through sync, bake and the resolve's
+    time and f-stop (docs/architecture.md 4): through sync, bake and the resolve's
     float32 multiply, +-30 stops scale the preview as they scale the
     reference, and nothing overflows or flushes to zero."""
     from pxr import UsdGeom

@@ -3,7 +3,7 @@ light loop of a probe surface on literal shading points.
 
 The probe returns the irradiance estimate ``E = sum_k Cl_k max(N.L_k, 0)``.
 Expected values are closed-form radiometry for the schema's semantics
-(usdLux/schema.usda of usd-core, DESIGN.md section 4).  Where the light is
+(usdLux/schema.usda of usd-core, docs/architecture.md section 4).  Where the light is
 sampled, the samples are stratified per point (a rotated Hammersley set), so
 the error of a smooth integrand falls as O(1/K); the tolerances below are a
 few times the integrand's relative spread over the light divided by K.

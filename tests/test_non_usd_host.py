@@ -1,4 +1,4 @@
-"""A host that is not USD drives the same render delegate (DESIGN.md 3.7).
+"""A host that is not USD drives the same render delegate (docs/architecture.md 3.7).
 
 The host here is an in-memory scene - numpy arrays and dictionaries, no
 `pxr` anywhere in it - behind the `SceneDelegate` interface: a matte ground

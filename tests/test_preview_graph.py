@@ -1,6 +1,6 @@
 """The GPU preview graph (paper chapters 5-6) against the CPU resolve.
 
-Oracle step 3 (DESIGN.md section 5) on the GPU: at the final level, with
+Oracle step 3 (docs/architecture.md section 5) on the GPU: at the final level, with
 shadows off (shadow maps are measured in test_shadow_maps.py), the preview equals the CPU resolve of the same bake - which
 `test_bake_oracle.py` proves equal to the reference render - to float32
 precision, on a shot with motion blur, depth of field, several layers of

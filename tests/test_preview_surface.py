@@ -4,7 +4,7 @@
 Lighting comes from a delta light written in the IR: one sample with a known
 direction ``L``, contribution ``Cl`` and lobe multipliers, so the reflected
 radiance is exactly ``f(V, L) Cl (N.L)``.  The BRDF below is an independent
-numpy transcription of DESIGN.md section 4 / the module's model: Lambert,
+numpy transcription of docs/architecture.md section 4 / the module's model: Lambert,
 GGX with ``alpha = roughness^2``, separable Smith masking
 ``G1 = 2x / (x + sqrt(a^2 + (1 - a^2) x^2))`` and Schlick Fresnel.
 """

@@ -1,4 +1,4 @@
-"""The render delegate driven as a Hydra host drives it (DESIGN.md 3.7).
+"""The render delegate driven as a Hydra host drives it (docs/architecture.md 3.7).
 
 A scripted host session on the demo stage: edits made with the plain Usd API
 (`attr.Set()`, new prims, deactivation, `Sdf.ChangeBlock`) reach the preview

@@ -1,5 +1,5 @@
 """Lightspeed is found the way Hydra finds renderer plugins, and a real Hydra
-never takes it for one of its own (DESIGN.md 3.7).
+never takes it for one of its own (docs/architecture.md 3.7).
 
 Hydra's HfPluginRegistry lists every type Plug knows derived from
 HdRendererPlugin and creates one through the C++ factory on its TfType; a

@@ -1,4 +1,4 @@
-"""A bake models only what its scene requires (paper ch. 3-4 and 6, DESIGN.md 3.6).
+"""A bake models only what its scene requires (paper ch. 3-4 and 6, docs/architecture.md 3.6).
 
 `scene_requirements` sets what the scene uses beside what the bake
 generated for each feature.  A shot with none of motion blur, transparency,

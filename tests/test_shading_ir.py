@@ -1,4 +1,4 @@
-"""The shading IR, its builder and its built-ins (DESIGN.md section 3.2).
+"""The shading IR, its builder and its built-ins (docs/architecture.md section 3.2).
 
 Specification tests: type rules, the embedded builder's structure and its
 errors, and the numpy semantics of the built-ins.  Built-ins run through the

@@ -1,4 +1,4 @@
-"""Shading samples (DESIGN.md section 3.4): hits grouped by prim, smooth
+"""Shading samples (docs/architecture.md section 3.4): hits grouped by prim, smooth
 region and shading cell, each group shaded once at its representative hit."""
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Shadow maps (paper 6.1) against the reference renderer's ray-cast shadows.
 
-DESIGN.md section 5, step 4: shadow maps are an approximation, so their
+docs/architecture.md section 5, step 4: shadow maps are an approximation, so their
 error is measured and bounded, not asserted to be zero.  The bounds:
 
 * the whole preview shot - six local and distant lights over three

@@ -1,4 +1,4 @@
-"""Oracle step 2 (DESIGN.md section 5): the static program in numpy plus the
+"""Oracle step 2 (docs/architecture.md section 5): the static program in numpy plus the
 dynamic program as GLSL on llvmpipe equals the full program in numpy, for
 random materials (with and without textures, UsdTransform2d and primvar
 readers), random shading points, random lights of every type and random

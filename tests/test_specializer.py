@@ -1,5 +1,5 @@
 """The specializing compiler splits a shader into static and dynamic parts
-that together compute exactly what the full shader computes (DESIGN.md
+that together compute exactly what the full shader computes (docs/architecture.md
 section 5, oracle step 2, here with numpy on both sides; the GLSL side is in
 test_specialization_glsl.py), for any value of the dynamic inputs."""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""USD edits become Hydra dirty bits as UsdImaging makes them (DESIGN.md 3.7).
+"""USD edits become Hydra dirty bits as UsdImaging makes them (docs/architecture.md 3.7).
 
 Each edit below is made with the plain Usd API on a small stage; the USD
 scene delegate copies the changed paths out of `Usd.Notice.ObjectsChanged`
