@@ -1,4 +1,4 @@
-"""Content hashes of everything a bake depends on (DESIGN.md section 3.5).
+"""Content hashes of everything a bake depends on (docs/architecture.md section 3.5).
 
 A bake is valid for exactly the inputs it was made from: the geometry, the
 camera, the static half of every material it shades, the texture files those
@@ -59,8 +59,9 @@ from .shot_bake import BakeSettings
 
 # Bump whenever the on-disk bake (bake_assets.py) or what the bake computes
 # changes meaning: every older bake then reports "format" as changed.
-BAKE_FORMAT_VERSION = 4  # 2: GLSL with the sample-list mode; 3: only needed shadow code;
-# 4: light samples seeded by the light's path
+BAKE_FORMAT_VERSION = 5  # 2: GLSL with the sample-list mode; 3: only needed shadow code;
+# 4: light samples seeded by the light's path; 5: light shaders read each sample's shadow
+# visibility (the lookup is a pass of the preview's own)
 FORMAT_TOKEN = f"lightspeed-bake/{BAKE_FORMAT_VERSION}"
 
 HASH_CHARS = 20  # 80 bits: collisions are not a practical concern

@@ -17,7 +17,8 @@ How each feature shows up in a bake:
   triangles that are not statically opaque or that let light through
   (centroid opacity below 1, what the preview's translucency maps draw),
   materials whose opacity program visibility runs, and the translucent
-  casters' lookup in the light shaders (``u_shadow_trans`` samplers);
+  casters' lookup in the preview's shadow-visibility pass (its translucency
+  maps, read only when some caster lets light through);
 * textures - texture files the bake read (the static programs' lookups are
   cached in the deep framebuffer; light and dome textures become samplers of
   the light shaders, ``u_ltex*`` / ``u_env*``);
@@ -69,7 +70,6 @@ RECORD_KEY = "requirements"
 # Sampler names of the generated light shaders (specialize/glsl_codegen.py,
 # specialize/glsl_library.py): what each declared sampler stands for.
 _TEXTURE_SAMPLER = re.compile(r"u_ltex\d+|u_env\d+_\w+")  # light / dome textures
-_TRANSLUCENT_SAMPLERS = frozenset({"u_shadow_trans_depth", "u_shadow_trans"})
 _SHADOW_HOOKS = ("ls_shadow_hook", "ls_shadow_dir_hook")
 _UNIFORM_DECLARATION = re.compile(r"^[ \t]*uniform\s+(\w+)\s+(\w+)\s*;", re.M)
 _FUNCTION_DEFINITION = re.compile(r"^[ \t]*\w+\s+(\w+)\s*\([^)]*\)\s*\{", re.M)
@@ -219,7 +219,7 @@ def scene_requirements(bake: "ShotBake") -> dict:
         graph_nodes[node["kind"]] = graph_nodes.get(node["kind"], 0) + 1
     variant_types = {key: key.split("_", 1)[0] for key in bake.light_variants}
 
-    materials, glsl = {}, {"texture_samplers": 0, "translucent": 0, "shadow_lookup": 0,
+    materials, glsl = {}, {"texture_samplers": 0, "shadow_lookup": 0,
                            "light_shaders": 0}
     for block in bake.dfb.blocks:
         if block.material == BACKGROUND:
@@ -244,9 +244,6 @@ def scene_requirements(bake: "ShotBake") -> dict:
             if any(_TEXTURE_SAMPLER.fullmatch(s) for s in samplers):
                 uses.add("textures")
                 glsl["texture_samplers"] += 1
-            if _TRANSLUCENT_SAMPLERS & set(samplers):
-                uses.add("transparency")
-                glsl["translucent"] += 1
             if any(hook in functions for hook in _SHADOW_HOOKS):
                 uses.add("shadows")
                 glsl["shadow_lookup"] += 1
@@ -272,7 +269,9 @@ def scene_requirements(bake: "ShotBake") -> dict:
         "shadow_triangles": geometry.triangle_count,
         "non_opaque_triangles": int(np.count_nonzero(~opaque)),
         "translucent_triangles": int(np.count_nonzero(~opaque & (opacity < 1.0))),
-        "translucent_shadow_shaders": glsl["translucent"],
+        # The preview's shadow-visibility pass reads the translucency maps
+        # exactly when the shadow geometry has casters letting light through.
+        "translucent_shadow_lookup": bool(geometry.translucent),
         "materials_evaluating_opacity": sum(
             1 for m in record["materials"].values() if m.get("evaluates_opacity")),
         "shadow_map_nodes": graph_nodes.get("shadow_map", 0),
@@ -353,9 +352,9 @@ def _without_need(features: dict[str, bool], details: dict, data: dict, material
         if data["materials_evaluating_opacity"]:
             out.append(f"transparency: visibility evaluates the opacity of "
                        f"{data['materials_evaluating_opacity']} materials in an opaque scene")
-        if data["translucent_shadow_shaders"]:
-            out.append(f"transparency: {data['translucent_shadow_shaders']} light shaders look "
-                       "up transparent casters' shadow maps although every caster is opaque")
+        if data["translucent_shadow_lookup"]:
+            out.append("transparency: the shadow lookup reads translucency maps although "
+                       "every caster is opaque")
     if not features["textures"]:
         if data["textures_read"] or data["texture_lookups"]:
             out.append(f"textures: {data['textures_read']} texture files read "

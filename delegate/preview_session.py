@@ -1,5 +1,5 @@
 """A preview session: one baked shot, its lights and editable parameters as
-USD attribute paths, driving the GPU preview graph (DESIGN.md 3.6-3.7).
+USD attribute paths, driving the GPU preview graph (docs/architecture.md 3.6-3.7).
 
 This is where a light edit enters the preview.  Follow one:
 
@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -36,6 +36,7 @@ from lightspeed.bake.shot_setup import lower_scene_materials, render_space_light
 from lightspeed.bake.specialization import file_stem, light_variant_key
 from lightspeed.delegate.input_checks import is_finite_value
 from lightspeed.delegate.scene_delegate import NON_INPUT_PARAMETERS
+from lightspeed.graph.gl_context import is_mesa, shader_cache_status
 from lightspeed.graph.preview_graph import PreviewGraph, ProgressiveFrame
 from lightspeed.graph.preview_inputs import IndirectFramebufferData, PreviewLight, ShadingBlock, \
     ShadowCasters, ShadowSpec
@@ -65,11 +66,17 @@ class PreviewSession:
     editable material parameter, by USD attribute path), `set_light_transform`,
     `add_light` and `remove_light`; get images with `render` (progressive,
     within a budget) or `render_level`.  No image leaves the session with a
-    NaN or Inf in it unreported (`_finite`)."""
+    NaN or Inf in it unreported (`_finite`).
+
+    Opening compiles the GPU programs of the first image (most of the wait
+    on llvmpipe): ``progress(phase, fraction)``, when given, hears it as it
+    goes ("compiling", the fraction of programs done), and a light edit
+    that brings new shaders reports its compile the same way."""
 
     def __init__(self, scene: Scene, bake: ShotBake, *, ctx: Any = None,
                  diagnostics: Diagnostics | None = None, resolve_mode: str = "gather",
-                 shadows: bool = True, coarse_shadows: bool = False):
+                 shadows: bool = True, coarse_shadows: bool = False,
+                 progress: Callable[[str, float], None] | None = None):
         self.scene = scene
         self.bake = bake
         self.diagnostics = diagnostics if diagnostics is not None else Diagnostics()
@@ -93,8 +100,29 @@ class PreviewSession:
                                 geometry.opaque, geometry.opacity)
         self.graph = PreviewGraph(data, blocks, lights, bake.exposure_scale, ctx=ctx,
                                   resolve_mode=resolve_mode, description=bake.graph,
-                                  casters=casters, receivers=self._receivers(),
-                                  shadows=shadows, coarse_shadows=coarse_shadows)
+                                  casters=casters, receivers=self._receivers(blocks),
+                                  shadows=shadows, coarse_shadows=coarse_shadows,
+                                  progress=progress)
+        self._check_shader_cache()
+
+    def _check_shader_cache(self) -> None:
+        """A ``shader-cache`` warning when Mesa's on-disk shader cache is
+        off or cannot be written: then every preview of every bake compiles
+        all its programs from scratch - the longest wait before a first
+        image on llvmpipe - where a second preview of a bake compiles
+        nothing (`graph/gl_context.py`)."""
+        if not is_mesa(self.graph.ctx):
+            return
+        status = shader_cache_status()
+        if status.usable:
+            return
+        fix = ("unset it" if not status.enabled else
+               "make the folder writable or point MESA_SHADER_CACHE_DIR at one that is")
+        self.diagnostics.warn(
+            "shader-cache", "Mesa shader cache",
+            f"{status.reason}: every preview compiles its shaders from scratch "
+            f"({len(self.graph.log.records)} programs for this bake); {fix} to keep them "
+            "between previews")
 
     @classmethod
     def from_bake(cls, scene: Scene, bake: ShotBake, **kwargs) -> "PreviewSession":
@@ -124,7 +152,21 @@ class PreviewSession:
         defaults = {uniform: specialized.dynamic.params[uniform].default
                     for uniform in paths.values()}
         return ShadingBlock(block.material, block.samples, block.floats, block.ints, ambient,
-                            defaults, dome_visibility=block.dome_visibility)
+                            defaults, dome_visibility=block.dome_visibility,
+                            positions=self._positions(block))
+
+    @staticmethod
+    def _positions(block) -> np.ndarray | None:
+        """Each row's shading point P as the light shaders read it (its
+        channel, or the literal compression inlined); None without one."""
+        channel = block.layout.channels.get("global:P")
+        if channel is None:
+            return None
+        if channel.literal is not None:
+            point = np.asarray(channel.literal, np.float32).reshape(1, 3)
+            return np.repeat(point, block.rows, axis=0)
+        return np.ascontiguousarray(
+            block.layout.unpack(block.floats, block.ints)["global:P"], np.float32).reshape(-1, 3)
 
     def _lowered(self) -> dict:
         if not hasattr(self, "_lowered_materials"):
@@ -200,18 +242,10 @@ class PreviewSession:
                     "length", 1.0)}[light.type]
         return ShadowSpec("cube", m[3, :3] - self.origin, np.zeros(3), float(size) * scale, mask)
 
-    def _receivers(self) -> np.ndarray:
+    def _receivers(self, blocks: list[ShadingBlock]) -> np.ndarray:
         """Render-space positions of the surface shading samples (what the
         camera sees: distant lights' maps are fitted to them)."""
-        points = []
-        for block in self.bake.dfb.blocks:
-            channel = block.layout.channels.get("global:P")
-            if block.material == BACKGROUND or channel is None:
-                continue
-            if channel.literal is not None:
-                points.append(np.asarray(channel.literal, np.float32).reshape(1, 3))
-            else:
-                points.append(block.layout.unpack(block.floats, block.ints)["global:P"])
+        points = [b.positions for b in blocks if not b.is_background and b.positions is not None]
         return np.concatenate(points) if points else self.bake.shadow_geometry.positions
 
     def set_shadows(self, shadows: bool, coarse_shadows: bool | None = None) -> None:

@@ -20,7 +20,7 @@ edit re-ran only what it had to.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -28,9 +28,26 @@ from lightspeed.specialize.glsl_codegen import VERTEX_SHADER, GlslShader
 from lightspeed.specialize.gpu_evaluator import ChannelTextures, CompiledShader, GpuEvaluator
 
 TEXTURE, BUFFER, UNIFORMS = "texture", "buffer", "uniforms"
-SHADOW_SAMPLERS = ("u_shadow_map", "u_shadow_trans_depth", "u_shadow_trans")
+# How a light shader reads its samples' visibility (``u_shadow_kind``, the
+# shadow hooks of specialize/glsl_library.py): not at all, one texel per
+# texel of the pass's target (a shadow map's, from the visibility pass), or
+# one per channel texel (a dome's, ray-cast at bake time).
+SHADOW_NONE, SHADOW_PER_TARGET_TEXEL, SHADOW_PER_CHANNEL_TEXEL = 0, 1, 2
 RADIANCE_WIDTH = 1024  # texels per row of a level's radiance textures
 DATA_WIDTH = 4096  # texels per row of the IFB's entry textures
+
+
+@dataclass
+class ShadowVisibility:
+    """What a shade pass reads for a light's shadows: an R32F texture of
+    per-sample visibility and its layout (`SHADOW_PER_TARGET_TEXEL` or
+    `SHADOW_PER_CHANNEL_TEXEL`)."""
+
+    texture: Any
+    kind: int
+
+    def release(self) -> None:
+        self.texture.release()
 
 
 @dataclass(frozen=True)
@@ -50,6 +67,17 @@ class GraphNode:
     def __init__(self, name: str):
         self.name = name
         self.runs = 0
+
+
+# How a node makes a program: (name, vertex source, fragment source) ->
+# program; the graph's `ProgramLog.compile`, which counts and times each.
+CompileProgram = Callable[[str, str, str], Any]
+
+
+def plain_compile(ctx: Any) -> CompileProgram:
+    """How a node makes a program when no graph counts them: ``ctx.program``."""
+    return lambda name, vertex, fragment: ctx.program(vertex_shader=vertex,
+                                                      fragment_shader=fragment)
 
 
 def pot_rows(texels: int, width: int) -> int:
@@ -95,13 +123,13 @@ class ShadeNode(GraphNode):
         super().__init__(name)
         self.gpu = gpu
         self.compiled = compiled
-        # A 1x1 texture bound to shadow samplers when a draw has no shadows.
+        # A 1x1 texture bound to the shadow sampler when a draw has no shadows.
         self.shadow_stand_in = shadow_stand_in
 
     def run(self, channels: ChannelTextures, sample_list: Any, row0: int, count: int,
             target: Any, *, params: dict | None = None, light_bindings: dict | None = None,
             light_link: np.ndarray | None = None, light_index: int = 0,
-            subtract: bool = False, shadow: Any = None,
+            subtract: bool = False, shadow: ShadowVisibility | None = None,
             uniform_key: Any = None) -> None:
         import moderngl
 
@@ -122,23 +150,15 @@ class ShadeNode(GraphNode):
         if "u_output_scale" in program:
             program["u_output_scale"].value = -1.0 if subtract else 1.0
         if "u_shadow_kind" in program:  # a light shader with shadow hooks
-            program["u_shadow_kind"].value = 0 if shadow is None else shadow.uniforms[
-                "u_shadow_kind"]
-            if "u_shadow_has_trans" in program:
-                program["u_shadow_has_trans"].value = 0
-            # Every shadow sampler gets a texture - the map's, or a 1x1
-            # stand-in - so the sampler state llvmpipe compiles for is the
-            # same with shadows on and off.
-            textures = shadow.textures if shadow is not None else {}
-            for sampler in SHADOW_SAMPLERS:
-                if sampler in program:
-                    unit += 1
-                    textures.get(sampler, self.shadow_stand_in).use(unit)
-                    program[sampler].value = unit
-            if shadow is not None:
-                for name, value in shadow.uniforms.items():
-                    if name in program and name != "u_shadow_kind":
-                        program[name].value = value
+            # The samples' visibility (`ShadowVisibility`), or a 1x1 stand-in
+            # bound with kind 0: the sampler state llvmpipe compiles for is
+            # the same with shadows on and off (every visibility texture is
+            # R32F, nearest, power-of-two sized).
+            program["u_shadow_kind"].value = SHADOW_NONE if shadow is None else shadow.kind
+            if "u_shadow_map" in program:
+                unit += 1
+                (self.shadow_stand_in if shadow is None else shadow.texture).use(unit)
+                program["u_shadow_map"].value = unit
         rows = -(-count // RADIANCE_WIDTH)
         target.use()
         target.viewport = (0, row0, RADIANCE_WIDTH, rows)
@@ -172,13 +192,14 @@ class SumNode(GraphNode):
     inputs = (Port("radiance", TEXTURE),)
     outputs = (Port("sum", TEXTURE),)
 
-    def __init__(self, name: str, ctx: Any):
+    def __init__(self, name: str, ctx: Any, compile_program: CompileProgram | None = None):
         super().__init__(name)
         self.ctx = ctx
-        self.program = ctx.program(vertex_shader=VERTEX_SHADER, fragment_shader=_SUM_SHADER)
+        self._compile = compile_program or plain_compile(ctx)
+        self.program = self._compile(name, VERTEX_SHADER, _SUM_SHADER)
         self.vao = ctx.vertex_array(self.program, [])
-        self.total_program: Any = None  # compiled on the first total pass
-        self.total_vao: Any = None
+        self.total_program = self._compile(f"{name}:total", VERTEX_SHADER, _total_shader())
+        self.total_vao = ctx.vertex_array(self.total_program, [])
 
     def run(self, source: Any, target: Any, *, scale: float = 1.0, absolute: bool = False,
             viewport: tuple[int, int, int, int] | None = None) -> None:
@@ -208,10 +229,6 @@ class SumNode(GraphNode):
         if len(sources) > MAX_SUM_SOURCES:
             raise ValueError(f"{len(sources)} textures: a total pass sums at most "
                              f"{MAX_SUM_SOURCES}")
-        if self.total_program is None:
-            self.total_program = self.ctx.program(vertex_shader=VERTEX_SHADER,
-                                                  fragment_shader=_total_shader())
-            self.total_vao = self.ctx.vertex_array(self.total_program, [])
         program = self.total_program
         for unit, source in enumerate(sources):
             source.use(unit)
@@ -229,9 +246,8 @@ class SumNode(GraphNode):
     def release(self) -> None:
         self.vao.release()
         self.program.release()
-        if self.total_program is not None:
-            self.total_vao.release()
-            self.total_program.release()
+        self.total_vao.release()
+        self.total_program.release()
 
 
 # The light cache's base and its active lights (graph/preview_graph.py).
@@ -331,10 +347,17 @@ class ResolveNode(GraphNode):
 
     def __init__(self, name: str, ctx: Any, width: int, height: int, offsets: np.ndarray,
                  positions: np.ndarray, weights: np.ndarray, alpha: np.ndarray,
-                 mode: str = "gather"):
+                 mode: str = "gather", programs: dict[str, Any] | None = None,
+                 compile_program: CompileProgram | None = None):
         super().__init__(name)
         if mode not in ("gather", "scatter"):
             raise ValueError(f"resolve mode {mode!r}: expected 'gather' or 'scatter'")
+        # ``programs`` shares one program per mode between the levels' nodes
+        # (the same source: one compile, one generation of machine code);
+        # whoever passes it releases them.
+        self._owns_program = programs is None
+        programs = {} if programs is None else programs
+        compile_program = compile_program or plain_compile(ctx)
         self.ctx, self.width, self.height, self.mode = ctx, width, height, mode
         self.entry_count = int(offsets[-1])
         self.textures = {
@@ -346,14 +369,16 @@ class ResolveNode(GraphNode):
             alpha_tex = ctx.texture((width, height), 1, np.ascontiguousarray(
                 alpha, np.float32).tobytes(), dtype="f4")
             self.textures["u_alpha"] = alpha_tex
-            self.program = ctx.program(vertex_shader=VERTEX_SHADER,
-                                       fragment_shader=_GATHER_SHADER)
+            if mode not in programs:
+                programs[mode] = compile_program("resolve:gather", VERTEX_SHADER, _GATHER_SHADER)
         else:
             pixel = np.repeat(np.arange(width * height, dtype=np.uint32), np.diff(offsets))
             self.textures["u_pixels"] = data_texture(ctx, pixel, "u4")
-            self.program = ctx.program(vertex_shader=_SCATTER_VERTEX,
-                                       fragment_shader=_SCATTER_FRAGMENT)
+            if mode not in programs:
+                programs[mode] = compile_program("resolve:scatter", _SCATTER_VERTEX,
+                                                 _SCATTER_FRAGMENT)
             self.alpha = np.ascontiguousarray(alpha, np.float32)
+        self.program = programs[mode]
         self.vao = ctx.vertex_array(self.program, [])
         self.image = ctx.texture((width, height), 4, dtype="f4")
         self.fbo = ctx.framebuffer(color_attachments=[self.image])
@@ -400,7 +425,8 @@ class ResolveNode(GraphNode):
         self.fbo.release()
         self.image.release()
         self.vao.release()
-        self.program.release()
+        if self._owns_program:
+            self.program.release()
 
 
 def compile_sample_list(gpu: GpuEvaluator, shader: GlslShader) -> CompiledShader:

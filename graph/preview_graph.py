@@ -11,9 +11,19 @@ passes).  `PreviewGraph` owns the GL resources of one bake:
   into the level's radiance textures - its `ResolveNode`, and its
   `LevelCache`, the light cache of paper 5.3;
 * per light that casts shadows, its shadow map (`shadow_maps.py`), rendered
-  when first needed and again only when the light's shadow state changes;
-  per block, the dome's baked occlusion;
+  when first needed and again only when the light's shadow state changes,
+  and per level the samples' visibility looked up in it (one pass, which
+  every material's light shader then reads); per block, the dome's baked
+  occlusion;
 * the display transform (`display_transform.py`) for what a viewport shows.
+
+Building the graph compiles every program the first (coarse) image needs
+and draws each once in the state its passes will draw it in: llvmpipe
+generates a program's machine code at its first draw, so this is where a
+preview's compile wait is - reported to ``progress(phase, fraction)`` as it
+goes and recorded per program in ``log`` (`program_log.py`) - and not in
+the first `render`.  What later levels alone need (the shadow-visibility
+pass) is compiled when they first run.
 
 A host sets state - `set_light`, `remove_light`, `set_material_parameters` -
 and asks for images: `render_level(name)` brings one level up to date and
@@ -29,19 +39,22 @@ import functools
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
+from lightspeed.specialize.glsl_codegen import with_sample_list
 from lightspeed.specialize.gpu_evaluator import ChannelTextures, GpuEvaluator
 
 from .display_transform import DisplayTransform
-from .gl_context import headless_context, renderer_name
-from .nodes import MAX_SUM_SOURCES, RADIANCE_WIDTH, ResolveNode, ShadeNode, SumNode, \
-    compile_sample_list, data_texture, pot_rows
+from .gl_context import headless_context, is_mesa, renderer_name, shader_cache_status
+from .nodes import MAX_SUM_SOURCES, RADIANCE_WIDTH, SHADOW_PER_CHANNEL_TEXEL, ResolveNode, \
+    ShadeNode, ShadowVisibility, SumNode, compile_sample_list, data_texture, pot_rows
 from .preview_inputs import IndirectFramebufferData, PreviewLight, ShadingBlock, ShadowCasters, \
     shader_digest
-from .shadow_maps import ShadowMap, ShadowMapNode
+from .program_log import ProgramLog, ProgramRecord
+from .program_warmer import CompileHelper, ProgramSpec, SamplerFormat, helper_wanted
+from .shadow_maps import ShadowMap, ShadowMapNode, ShadowVisibilityNode
 from .refinement import LEVELS, RefinementLevel, build_levels
 
 # Lights edited recently keep their own radiance texture; beyond this many
@@ -210,6 +223,7 @@ class _Level:
     rows: list[tuple[int, int, Any]]  # per block: (row0, count, sample-list texture)
     resolve: ResolveNode
     cache: LevelCache
+    texels: np.ndarray  # per sample of ``level.samples``: its texel in the radiance layout
     version: int = -1
     image: np.ndarray | None = None
 
@@ -220,22 +234,38 @@ class PreviewGraph:
     ``blocks`` are the deep framebuffer's blocks (their ``samples`` the
     global shading-sample ids the IFB's entries use), ``lights`` the lights'
     current state.  ``ctx``: a moderngl context to attach to (a host's);
-    by default a headless EGL one is created and owned."""
+    by default a headless EGL one is created and owned.  ``progress``
+    hears ``("compiling", fraction)`` while programs compile (see the
+    module docstring)."""
 
     def __init__(self, ifb: IndirectFramebufferData, blocks: list[ShadingBlock],
                  lights: list[PreviewLight], exposure: float = 1.0, *, ctx: Any = None,
                  resolve_mode: str = "gather", description: dict | None = None,
                  casters: ShadowCasters | None = None, receivers: np.ndarray | None = None,
-                 shadows: bool = True, coarse_shadows: bool = False):
+                 shadows: bool = True, coarse_shadows: bool = False,
+                 progress: Callable[[str, float], None] | None = None):
         self._owns_ctx = ctx is None
         self.ctx = ctx if ctx is not None else headless_context()
         self.shadows, self.coarse_shadows = bool(shadows), bool(coarse_shadows)
+        self.log = ProgramLog(self.ctx, progress)
+        self._shadow_maps: dict[str, ShadowMap] = {}
+        # Per (shadow key, level): the samples' visibility of that light.
+        self._visibility: dict[tuple[str, str], ShadowVisibility] = {}
+        self._receivers: dict[str, Any] = {}  # per level: its samples' points, as a texture
         with self.ctx:
             self._build(ifb, blocks, lights, exposure, resolve_mode, description)
-            self.shadow_node = None if casters is None else ShadowMapNode(
-                "shadow_maps", self.ctx, casters,
-                receivers if receivers is not None else casters.positions)
-        self._shadow_maps: dict[str, ShadowMap] = {}
+            self.shadow_node = self.visibility_node = None
+            if casters is not None:
+                self.shadow_node = ShadowMapNode(
+                    "shadow_maps", self.ctx, casters,
+                    receivers if receivers is not None else casters.positions, self.log.compile)
+                opacity = np.ones(len(casters.triangles), np.float32) \
+                    if casters.opacity is None else np.asarray(casters.opacity, np.float32)
+                translucent = bool(np.any(~np.asarray(casters.opaque, bool) & (opacity < 1.0)))
+                self.visibility_node = ShadowVisibilityNode(
+                    "shadow_visibility", self.ctx, translucent, self._shadow_stand_in,
+                    self.log.compile)
+            self._first_draws()
 
     def _build(self, ifb, blocks, lights, exposure, resolve_mode, description) -> None:
         self.renderer = renderer_name(self.ctx)
@@ -247,7 +277,15 @@ class PreviewGraph:
         self.lights: dict[str, PreviewLight] = {light.path: light for light in lights}
         self._version = 0
         self.shade_nodes: dict[str, ShadeNode] = {}
-        self.sum_node = SumNode("sum", self.ctx)
+        # (shader digest, block) pairs drawn once since compiling (`_first_draws`).
+        self._drawn: set[tuple[str, int]] = set()
+        self._records: dict[str, ProgramRecord] = {}  # per shader digest: its compile's
+        # The coarse image's programs: the sum's two, the resolve, a shade
+        # program per distinct shader (the rest come when first needed).
+        self.log.expect(3 + len({shader_digest(s) for _, s, _ in self._pass_shaders(blocks,
+                                                                                   lights)}))
+        self.sum_node = SumNode("sum", self.ctx, self.log.compile)
+        self._resolve_programs: dict[str, Any] = {}  # one per resolve mode, for every level
         self._shadow_stand_in = data_texture(self.ctx, np.float32([1e30]), "f4", 1)
         self.reshaded: list[tuple[str, str, str]] = []  # (level, block, light or ambient)
         self.samples_shaded = 0  # shading samples run through shade nodes, ever
@@ -263,25 +301,40 @@ class PreviewGraph:
                               np.maximum(block_of, 0))
         self.levels = {name: self._level(levels[name], block_of, row_of, resolve_mode)
                        for name in LEVELS}
-        for shader in self._all_shaders():
-            self._node(shader)
+        # Each sample's shading point (w = 1 where it has one), for the
+        # shadow-visibility pass.
+        self._points = np.zeros((ifb.sample_count, 4), np.float32)
+        for b in self.blocks:
+            if b.positions is not None and b.rows:
+                self._points[b.samples, :3] = np.asarray(b.positions, np.float32).reshape(-1, 3)
+                self._points[b.samples, 3] = 1.0
         # Per block, the baked dome visibility as a texture laid out like
-        # its channels (texel of row r = (r % width, r // width)).
-        self._dome_maps = []
+        # its channels (texel of row r = (r % width, r // width)), in a
+        # power-of-two texture like every other visibility a shader reads.
+        self._dome_maps: list[ShadowVisibility | None] = []
         for b, channels in zip(self.blocks, self.channels):
             if b.dome_visibility is None:
                 self._dome_maps.append(None)
                 continue
-            data = np.zeros(channels.width * channels.height, np.float32)
-            data[:b.rows] = b.dome_visibility
-            tex = self.ctx.texture((channels.width, channels.height), 1, data.tobytes(),
-                                   dtype="f4")
-            self._dome_maps.append(ShadowMap({"u_shadow_map": tex}, "dome",
-                                             {"u_shadow_kind": 3}))
+            flat = np.zeros(channels.width * channels.height, np.float32)
+            flat[:b.rows] = b.dome_visibility
+            data = np.zeros((pot_rows(channels.height, 1), pot_rows(channels.width, 1)),
+                            np.float32)
+            data[:channels.height, :channels.width] = flat.reshape(channels.height,
+                                                                   channels.width)
+            tex = self.ctx.texture(data.shape[::-1], 1, data.tobytes(), dtype="f4")
+            tex.filter = (self._nearest, self._nearest)
+            self._dome_maps.append(ShadowVisibility(tex, SHADOW_PER_CHANNEL_TEXEL))
         self._display: DisplayTransform | None = None
         self._display_key: tuple = ()
         self._light_groups: dict[str, dict[str, _LightGroup]] = {}
         self.setup_seconds = time.perf_counter() - clock
+
+    @property
+    def _nearest(self) -> int:
+        import moderngl
+
+        return moderngl.NEAREST
 
     # ------------------------------------------------------------ set-up
     def _level(self, level: RefinementLevel, block_of: np.ndarray, row_of: np.ndarray,
@@ -300,15 +353,24 @@ class PreviewGraph:
             row0 += -(-len(mine) // RADIANCE_WIDTH)
         resolve = ResolveNode(f"resolve:{level.name}", self.ctx, self.ifb.width, self.ifb.height,
                               level.offsets, position[level.sample], level.weight,
-                              self.ifb.alpha, resolve_mode)
-        return _Level(level, rows, resolve, LevelCache(self.ctx, row0 * RADIANCE_WIDTH))
+                              self.ifb.alpha, resolve_mode, programs=self._resolve_programs,
+                              compile_program=self.log.compile)
+        return _Level(level, rows, resolve, LevelCache(self.ctx, row0 * RADIANCE_WIDTH),
+                      position[level.samples])
 
-    def _all_shaders(self):
-        for block in self.blocks:
+    @staticmethod
+    def _pass_shaders(blocks: list[ShadingBlock], lights: Any
+                      ) -> Iterator[tuple[int, Any, PreviewLight | None]]:
+        """(block index, shader, light or None for the unlit term) of every
+        shade pass a refresh draws."""
+        lights = list(lights.values()) if isinstance(lights, dict) else list(lights)
+        for i, block in enumerate(blocks):
             if block.ambient is not None:
-                yield block.ambient
-        for light in self.lights.values():
-            yield from light.shaders.values()
+                yield i, block.ambient, None
+            for light in lights:
+                shader = light.shaders.get(block.material)
+                if shader is not None:
+                    yield i, shader, light
 
     def _node(self, shader) -> ShadeNode:
         """The shade node for a shader: one compiled program per source and
@@ -317,13 +379,165 @@ class PreviewGraph:
         node = self.shade_nodes.get(key)
         if node is None:
             compiled = compile_sample_list(self.gpu, shader)
+            self._records[key] = self.log.record(
+                shader.name, len(shader.vertex_source) + len(shader.source),
+                compiled.link_seconds)
             node = self.shade_nodes[key] = ShadeNode(shader.name, self.gpu, compiled,
                                                      self._shadow_stand_in)
         return node
 
+    def _pass_arguments(self, block: ShadingBlock, light: PreviewLight | None) -> dict:
+        """The uniform inputs of a shade pass of ``block`` lit by ``light``
+        (None: the unlit term).  The light's and the material's content
+        hashes name every uniform value the pass sets: lowered once per
+        pair, not per pass."""
+        if light is None:
+            return {"params": block.parameters,
+                    "uniform_key": ("ambient", block.parameter_hash())}
+        if block.is_background:
+            return {"params": light.background_bindings,
+                    "uniform_key": (light.content_hash, "background")}
+        return {"params": block.parameters, "light_bindings": light.bindings,
+                "light_link": light.link, "light_index": light.index,
+                "uniform_key": (light.content_hash, block.parameter_hash())}
+
+    def _first_draws(self, lights: list[PreviewLight] | None = None) -> None:
+        """Compile every shade program the passes of ``lights`` need (None:
+        every light's, the unlit terms', and the sum and resolve programs)
+        and draw each once, on one sample into a scratch target, in the
+        state its passes draw it in - the channels, sample-list, light-link
+        and visibility textures of the kinds they bind, additive blending
+        into RGBA32F - so that llvmpipe generates its machine code now.
+
+        With Mesa's disk cache on, a second process (`program_warmer`)
+        compiles the list from its far end meanwhile: the programs it did
+        are cache hits here."""
+        import moderngl
+
+        everything = lights is None
+        passes = [(i, shader, light) for i, shader, light in self._pass_shaders(
+            self.blocks, self.lights if everything else lights)
+            if (everything or light is not None) and (shader_digest(shader), i) not in self._drawn]
+        if not passes and not everything:
+            return  # an edit of a light whose shaders are all drawn: the usual case
+        fresh: dict[str, int] = {}  # shader digest -> its index among the programs to compile
+        for i, shader, light in passes:
+            key = shader_digest(shader)
+            if key not in self.shade_nodes and key not in fresh:
+                fresh[key] = len(fresh)
+        if not everything:
+            self.log.expect(len(fresh))
+        coarse = self.levels[LEVELS[0]]
+        helper = self._compile_helper(passes, fresh)
+        scratch = self.ctx.texture((RADIANCE_WIDTH, 1), 4, dtype="f4")
+        scratch_fbo = self.ctx.framebuffer(color_attachments=[scratch])
+        try:
+            for i, shader, light in passes:
+                key = shader_digest(shader)
+                is_fresh = key not in self.shade_nodes
+                if is_fresh and helper is not None:
+                    helper.before(fresh[key])
+                node = self._node(shader)
+                if (key, i) in self._drawn:
+                    continue
+                self._drawn.add((key, i))
+                shadow = None if light is None else self._shadow_for(LEVELS[0], light, i)
+                self.log.first_draw(self._records[key], lambda: node.run(
+                    self.channels[i], coarse.rows[i][2], 0, 1, scratch_fbo, shadow=shadow,
+                    **self._pass_arguments(self.blocks[i], light)))
+                node.runs -= 1  # not one of the graph's passes
+                if is_fresh:
+                    self.log.finished()
+            if helper is not None:
+                helper.close()
+                helper = None
+            if everything:
+                for name, draw in (
+                        ("sum", lambda: self.sum_node.run(coarse.cache.base, scratch_fbo)),
+                        ("sum:total", lambda: self.sum_node.run_total([coarse.cache.base],
+                                                                      coarse.cache.total_fbo)),
+                        (f"resolve:{coarse.resolve.mode}",
+                         lambda: coarse.resolve.run(coarse.cache.total, self.exposure))):
+                    self.log.first_draw(self.log.named(name), draw)
+                    self.log.finished()
+                self.sum_node.runs = coarse.resolve.runs = 0
+            self.ctx.disable(moderngl.BLEND)
+        finally:
+            if helper is not None:
+                helper.close()
+            scratch_fbo.release()
+            scratch.release()
+            self.log.end()
+
+    def _compile_helper(self, passes: list, fresh: dict[str, int]) -> CompileHelper | None:
+        """The second process for ``fresh`` programs, when it is worth one
+        (`program_warmer.helper_wanted`: llvmpipe - which compiles on the
+        thread that draws - with a usable disk cache, enough programs, a
+        second core); None otherwise."""
+        cache_shared = is_mesa(self.ctx) and "llvmpipe" in self.renderer and \
+            shader_cache_status().usable
+        if not helper_wanted(len(fresh), cache_shared):
+            return None
+        try:
+            helper = CompileHelper(self._program_specs(passes, fresh))
+        except OSError:
+            return None
+        self.log.helper_programs = len(fresh)
+        return helper
+
+    @_in_context
+    def program_specs(self) -> list[ProgramSpec]:
+        """What a second process is given to compile for this graph's
+        first image (`program_warmer`): every shade program in the order
+        `_first_draws` makes them, then the shadow-visibility pass."""
+        passes = list(self._pass_shaders(self.blocks, self.lights))
+        order: dict[str, int] = {}
+        for _, shader, _ in passes:
+            order.setdefault(shader_digest(shader), len(order))
+        return self._program_specs(passes, order, with_visibility=True)
+
+    def _program_specs(self, passes: list, order: dict[str, int], *,
+                       with_visibility: bool = False) -> list[ProgramSpec]:
+        specs: list[ProgramSpec | None] = [None] * len(order)
+        for i, shader, light in passes:
+            index = order.get(shader_digest(shader))
+            if index is not None and specs[index] is None:
+                specs[index] = self._program_spec(i, shader, light)
+        # Last in the list, so the helper does it first: the visibility
+        # pass, which the first shadowed level compiles - a cache hit then.
+        node = self.visibility_node
+        if node is not None and (with_visibility or node.program is None):
+            specs.append(node.program_spec())
+        return specs
+
+    def _program_spec(self, i: int, shader, light: PreviewLight | None) -> ProgramSpec:
+        """What the first draw of ``shader`` on block ``i`` binds (see
+        `ShadeNode.run` and `GpuEvaluator.bind`), for the second process."""
+        channels = self.channels[i]
+        samplers: dict[str, SamplerFormat] = {}
+        for name, spec in shader.samplers.items():
+            if spec.kind == "channel_float":
+                samplers[name] = SamplerFormat.of_texture(channels.float_textures[spec.index])
+            elif spec.kind == "channel_int":
+                samplers[name] = SamplerFormat.of_texture(channels.int_textures[spec.index])
+            elif spec.kind == "light_link":  # GpuEvaluator's tables: power-of-two R8UI
+                samplers[name] = SamplerFormat(1, "u1", True, True)
+            elif name in shader.resources:  # GpuEvaluator's resource textures
+                data = np.asarray(shader.resources[name])
+                samplers[name] = SamplerFormat.of(
+                    (data.shape[1], data.shape[0]), data.shape[2] if data.ndim == 3 else 1, "f4")
+        samplers["u_sample_list"] = SamplerFormat.of_texture(self.levels[LEVELS[0]].rows[i][2])
+        if "u_shadow_kind" in shader.source:
+            shadow = None if light is None else self._shadow_for(LEVELS[0], light, i)
+            samplers["u_shadow_map"] = SamplerFormat.of_texture(
+                self._shadow_stand_in if shadow is None else shadow.texture)
+        return ProgramSpec(shader.name, shader.vertex_source, with_sample_list(shader.source),
+                           samplers, {"u_count": 1, "u_width": RADIANCE_WIDTH, "u_row0": 0,
+                                      "u_channel_width": 1, "u_output_scale": 1})
+
     def instantiated(self) -> dict[str, list]:
         """The graph as it runs, in the bake's description vocabulary
-        (DESIGN.md 3.6): shade nodes per (block, variant) that occur, the
+        (docs/architecture.md 3.6): shade nodes per (block, variant) that occur, the
         background's lights, shadow maps per light that casts, a resolve and
         a display."""
         shade = {(b.material, "ambient") for b in self.blocks if b.ambient is not None}
@@ -343,9 +557,10 @@ class PreviewGraph:
     # ------------------------------------------------------------- state
     @_in_context
     def set_light(self, light: PreviewLight) -> None:
-        """Add a light or replace its state (an edit)."""
-        for shader in light.shaders.values():
-            self._node(shader)
+        """Add a light or replace its state (an edit).  A shader it brings
+        that no light had (a new light type, a new texture) is compiled
+        and drawn once now - the edit's wait, reported to ``progress``."""
+        self._first_draws([light])
         self.lights[light.path] = light
         self._version += 1
 
@@ -389,6 +604,8 @@ class PreviewGraph:
         self.shadow_node.cube_size, self.shadow_node.ortho_size = cube_face, 4 * cube_face
         for key in list(self._shadow_maps):
             self._shadow_maps.pop(key).release()
+        for key in list(self._visibility):
+            self._visibility.pop(key).release()
         self._reset_caches()
 
     def _reset_caches(self) -> None:
@@ -398,10 +615,12 @@ class PreviewGraph:
             lv.cache = LevelCache(self.ctx, size)
         self._version += 1
 
-    def _shadow_for(self, level: str, light: PreviewLight, block: int):
-        """The light's shadow map at this level, rendered on first use (a
-        dome's: the block's baked visibility); None when the light has none
-        or shadows are off here."""
+    def _shadow_for(self, level: str, light: PreviewLight, block: int
+                    ) -> ShadowVisibility | None:
+        """The samples' visibility of the light at this level: looked up in
+        its shadow map (rendered on first use) once per shadow state and
+        level, for every block; a dome's is the block's baked visibility.
+        None when the light has none or shadows are off here."""
         if light.shadow is None or self.shadow_node is None or not self.shadows:
             return None
         if light.shadow.kind == "dome":
@@ -412,7 +631,37 @@ class PreviewGraph:
         key = light.shadow.key
         if key not in self._shadow_maps:
             self._shadow_maps[key] = self.shadow_node.render(light.shadow)
-        return self._shadow_maps[key]
+        visibility = self._visibility.get((key, level))
+        if visibility is None:
+            visibility = self._visibility[(key, level)] = self._look_up_visibility(
+                level, self._shadow_maps[key])
+        return visibility
+
+    def _look_up_visibility(self, level: str, shadow_map: ShadowMap) -> ShadowVisibility:
+        """One visibility pass over the level's samples (the first compiles
+        the pass, timed and reported like the graph's other programs)."""
+        receivers = self._receivers.get(level)
+        if receivers is None:
+            lv = self.levels[level]
+            data = np.zeros((lv.cache.size[0] * lv.cache.size[1], 4), np.float32)
+            data[lv.texels] = self._points[lv.level.samples]
+            receivers = self._receivers[level] = self.ctx.texture(lv.cache.size, 4,
+                                                                  data.tobytes(), dtype="f4")
+            receivers.filter = (self._nearest, self._nearest)
+        node = self.visibility_node
+        if node.program is not None:
+            return node.run(shadow_map, receivers)
+        self.log.expect(1)
+        start = len(self.log.records)
+        result: list[ShadowVisibility] = []
+        try:
+            node.compile()
+            self.log.first_draw(self.log.records[start],
+                                lambda: result.append(node.run(shadow_map, receivers)))
+        finally:
+            self.log.finished()
+            self.log.end()
+        return result[0]
 
     def _drop_unused_shadow_maps(self) -> None:
         """Maps no light state still shaded anywhere refers to (a moved
@@ -426,8 +675,10 @@ class PreviewGraph:
         for light in states:
             if light.shadow is not None:
                 used.add(light.shadow.key)
-        for key in [k for k in self._shadow_maps if k not in used and k != "dome"]:
+        for key in [k for k in self._shadow_maps if k not in used]:
             self._shadow_maps.pop(key).release()
+        for key in [k for k in self._visibility if k[0] not in used]:
+            self._visibility.pop(key).release()
 
     def set_exposure(self, exposure: float) -> None:
         self.exposure = float(exposure)
@@ -481,9 +732,17 @@ class PreviewGraph:
         if self._display is None or self._display_key != key:
             if self._display is not None:
                 self._display.release()
+            self.ctx.finish()
+            clock = time.perf_counter()
             self._display = DisplayTransform(self.ctx, config_path, display, view)
+            self.ctx.finish()
+            record = self.log.record("display", 0, time.perf_counter() - clock)
             self._display_key = key
-        self._display.run(self.levels[name].resolve.image)  # exposure is in the resolve
+            # Exposure is in the resolve; the first run generates the code.
+            self.log.first_draw(record, lambda: self._display.run(
+                self.levels[name].resolve.image))
+        else:
+            self._display.run(self.levels[name].resolve.image)
         return self._display.read_rgb8()
 
     @_in_context
@@ -535,7 +794,7 @@ class PreviewGraph:
         light cache must always agree with."""
         lv = self.levels[name]
         fresh = _Level(lv.level, lv.rows, lv.resolve,
-                       LevelCache(self.ctx, lv.cache.size[0] * lv.cache.size[1]))
+                       LevelCache(self.ctx, lv.cache.size[0] * lv.cache.size[1]), lv.texels)
         try:
             self._refresh(name, fresh)
             lv.resolve.run(fresh.cache.total, self.exposure)
@@ -660,8 +919,7 @@ class PreviewGraph:
         if block.ambient is None or count == 0:
             return
         self._node(block.ambient).run(self.channels[i], sample_list, row0, count, target,
-                                      params=block.parameters,
-                                      uniform_key=("ambient", block.parameter_hash()))
+                                      **self._pass_arguments(block, None))
         self.reshaded.append((name, block.material, "ambient"))
         self.samples_shaded += count
 
@@ -677,18 +935,9 @@ class PreviewGraph:
         row0, count, sample_list = lv.rows[i]
         if shader is None or count == 0:
             return
-        # The light's and the material's content hashes name every uniform
-        # value the pass sets: lowered once per pair, not per pass.
-        if block.is_background:
-            kwargs = {"params": light.background_bindings,
-                      "uniform_key": (light.content_hash, "background")}
-        else:
-            kwargs = {"params": block.parameters, "light_bindings": light.bindings,
-                      "light_link": light.link, "light_index": light.index,
-                      "uniform_key": (light.content_hash, block.parameter_hash())}
         self._node(shader).run(self.channels[i], sample_list, row0, count, target,
                                subtract=subtract, shadow=self._shadow_for(name, light, i),
-                               **kwargs)
+                               **self._pass_arguments(block, light))
         self.reshaded.append((name, block.material, light.path))
         self.samples_shaded += count
 
@@ -705,6 +954,8 @@ class PreviewGraph:
                     tex.release()
             for node in self.shade_nodes.values():
                 node.compiled.release()
+            for program in self._resolve_programs.values():
+                program.release()
             for channels in self.channels:
                 channels.release()
             self.sum_node.release()
@@ -714,8 +965,13 @@ class PreviewGraph:
                     dome_map.release()
             for shadow_map in self._shadow_maps.values():
                 shadow_map.release()
+            for visibility in self._visibility.values():
+                visibility.release()
+            for receivers in self._receivers.values():
+                receivers.release()
             if self.shadow_node is not None:
                 self.shadow_node.release()
+                self.visibility_node.release()
             if self._display is not None:
                 self._display.release()
             self.gpu.release()

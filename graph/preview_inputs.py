@@ -1,6 +1,6 @@
 """What the preview graph consumes: the bake's data and the lights' state.
 
-The graph never imports ``bake/`` (DESIGN.md section 2): whoever opens a bake
+The graph never imports ``bake/`` (docs/architecture.md section 2): whoever opens a bake
 - the preview session in ``delegate/``, a test - hands it these plain
 records of numpy arrays and generated shaders (`GlslShader`, from
 ``specialize/``).  Every record offers a content hash: the graph's dirty
@@ -70,7 +70,10 @@ class ShadingBlock:
 
     ``ambient`` is the light-independent term (None for the background,
     which only lights shade); ``parameters`` are the editable material
-    parameters by uniform name, with their current values."""
+    parameters by uniform name, with their current values; ``positions``
+    each row's shading point P as the light shaders read it (None: the
+    background, which has none) - where the shadow-visibility pass looks
+    up the lights' shadow maps."""
 
     material: str
     samples: np.ndarray  # (rows,) global shading sample ids
@@ -80,6 +83,7 @@ class ShadingBlock:
     parameters: dict[str, Any] = field(default_factory=dict)
     is_background: bool = False
     dome_visibility: np.ndarray | None = None  # (rows,) baked sky visibility
+    positions: np.ndarray | None = None  # (rows, 3) float32 render-space P
 
     @property
     def rows(self) -> int:

@@ -18,10 +18,19 @@ each centroid by the bake) go into two more maps of the same layout - the
 nearest transparent caster, and the product of what each lets through - so
 a point behind them is dimmed by that product (a pane's coloured shadow
 would need a colour map; opacity is scalar in UsdPreviewSurface).  A
-light's ``shadowLink`` removes the prims it excludes from its maps.  The lookup is
-in the generated shaders (`specialize/glsl_library.py`, the shadow hooks):
-percentage-closer filtering with a blocker search, so an area light's
-penumbra widens with its size.  A map is re-rendered only when its light's
+light's ``shadowLink`` removes the prims it excludes from its maps.
+
+The lookup - percentage-closer filtering with a blocker search, so an area
+light's penumbra widens with its size - is a pass of its own,
+`ShadowVisibilityNode`: per refinement level and light it writes each
+shading sample's visibility into a texture laid out like the level's
+radiance textures, which the light shaders' shadow hooks read at the texel
+they shade (`specialize/glsl_library.py`).  The lookup's GLSL is compiled
+once per preview rather than into every material's shader for every light
+variant - on llvmpipe its unrolled filter loops were most of the code
+generated for a preview - and a light edit that keeps its shadow state (an
+intensity, a colour) re-shades without looking anything up again.  A map is
+re-rendered, and its visibility looked up again, only when its light's
 shadow state changes (`ShadowSpec.key`).
 """
 from __future__ import annotations
@@ -31,8 +40,13 @@ from typing import Any
 
 import numpy as np
 
-from .nodes import BUFFER, TEXTURE, UNIFORMS, GraphNode, Port
+from lightspeed.specialize.glsl_codegen import VERTEX_SHADER
+from lightspeed.specialize.glsl_library import shadow_visibility_source
+
+from .nodes import BUFFER, SHADOW_PER_TARGET_TEXEL, TEXTURE, UNIFORMS, CompileProgram, \
+    GraphNode, Port, ShadowVisibility, plain_compile
 from .preview_inputs import ShadowCasters, ShadowSpec
+from .program_warmer import ProgramSpec, SamplerFormat
 
 CUBE_FACE_SIZE = 512
 ORTHO_SIZE = 2048
@@ -108,13 +122,14 @@ class ShadowMapNode(GraphNode):
     inputs = (Port("shadow_geometry", BUFFER), Port("light", UNIFORMS))
     outputs = (Port("shadow_map", TEXTURE),)
 
-    def __init__(self, name: str, ctx: Any, casters: ShadowCasters, receivers: np.ndarray):
+    def __init__(self, name: str, ctx: Any, casters: ShadowCasters, receivers: np.ndarray,
+                 compile_program: CompileProgram | None = None):
         super().__init__(name)
         self.ctx = ctx
         self.casters = casters
         self.receivers = np.asarray(receivers, np.float64).reshape(-1, 3)
         self.cube_size, self.ortho_size = CUBE_FACE_SIZE, ORTHO_SIZE
-        self.program = ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
+        self.program = (compile_program or plain_compile(ctx))(name, _VERTEX, _FRAGMENT)
         # GL has no empty buffers: a stage without geometry keeps one point.
         positions = casters.positions if len(casters.positions) else np.zeros((1, 3))
         self.vbo = ctx.buffer(np.ascontiguousarray(positions, np.float32).tobytes())
@@ -183,7 +198,7 @@ class ShadowMapNode(GraphNode):
             program["u_range"].value = (near, far)
             views = [((face * size, 0, size, size), f, r, u)
                      for face, (f, r, u) in enumerate(FACES)]
-            uniforms = {"u_shadow_kind": 1, "u_shadow_center": tuple(map(float, spec.center)),
+            uniforms = {"u_shadow_projection": 1, "u_shadow_center": tuple(map(float, spec.center)),
                         "u_shadow_size": size, "u_shadow_light_size": float(spec.size)}
         else:
             f, r, u = _frame(spec.direction)
@@ -192,7 +207,7 @@ class ShadowMapNode(GraphNode):
             program["u_box"].value = box
             program["u_range"].value = (near, far)
             views = [((0, 0, size, size), f, r, u)]
-            uniforms = {"u_shadow_kind": 2, "u_shadow_f": tuple(map(float, f)),
+            uniforms = {"u_shadow_projection": 2, "u_shadow_f": tuple(map(float, f)),
                         "u_shadow_r": tuple(map(float, r)), "u_shadow_u": tuple(map(float, u)),
                         "u_shadow_box": box, "u_shadow_size": size,
                         "u_shadow_light_size": float(spec.size), "u_shadow_texel": texel}
@@ -279,6 +294,85 @@ class ShadowMapNode(GraphNode):
         self.vbo.release()
         self.ones.release()
         self.program.release()
+
+
+class ShadowVisibilityNode(GraphNode):
+    """The shadow lookup as a pass (paper 6.1): one light's visibility at
+    every shading sample of a refinement level, from the light's shadow map.
+
+    ``receivers`` is the level's RGBA32F texture of sample points laid out
+    like its radiance textures (P, and w = 1 where a sample is); the output
+    is an R32F texture of the same layout, which the light shaders read at
+    the texel they shade.  The program - the translucent casters' variant
+    when the shot has any - is compiled on the first run: the coarse level
+    has no shadow maps by default, so its first image never waits for it."""
+
+    inputs = (Port("shadow_map", TEXTURE), Port("receivers", TEXTURE), Port("light", UNIFORMS))
+    outputs = (Port("visibility", TEXTURE),)
+
+    def __init__(self, name: str, ctx: Any, translucent: bool, stand_in: Any,
+                 compile_program: CompileProgram | None = None):
+        super().__init__(name)
+        self.ctx = ctx
+        self.translucent = bool(translucent)
+        self.stand_in = stand_in  # bound to translucency samplers a map lacks
+        self._compile = compile_program or plain_compile(ctx)
+        self.program: Any = None
+        self.vao: Any = None
+
+    def compile(self) -> None:
+        """Compile the pass's program (once; `run` does when it must)."""
+        if self.program is None:
+            self.program = self._compile(self.name, VERTEX_SHADER,
+                                         shadow_visibility_source(self.translucent))
+            self.vao = self.ctx.vertex_array(self.program, [])
+
+    def program_spec(self) -> ProgramSpec:
+        """The pass's program and draw state for a second process to
+        compile (`program_warmer`): every texture it reads is R32F but the
+        receivers (RGBA32F), all power-of-two sized, drawn unblended into
+        R32F."""
+        samplers = {"u_receivers": SamplerFormat(4, "f4", True, True),
+                    "u_shadow_map": SamplerFormat(1, "f4", True, True)}
+        if self.translucent:
+            samplers["u_shadow_trans_depth"] = SamplerFormat(1, "f4", True, True)
+            samplers["u_shadow_trans"] = SamplerFormat(1, "f4", True, True)
+        return ProgramSpec(self.name, VERTEX_SHADER, shadow_visibility_source(self.translucent),
+                           samplers, {}, blend=False, target_components=1)
+
+    def run(self, shadow_map: ShadowMap, receivers: Any) -> ShadowVisibility:
+        import moderngl
+
+        self.compile()
+        ctx, program = self.ctx, self.program
+        texture = ctx.texture(receivers.size, 1, dtype="f4")
+        texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        fbo = ctx.framebuffer(color_attachments=[texture])
+        fbo.use()
+        fbo.viewport = (0, 0) + tuple(receivers.size)
+        ctx.disable(moderngl.BLEND)
+        samplers = ["u_receivers", "u_shadow_map"]
+        if self.translucent:
+            samplers += ["u_shadow_trans_depth", "u_shadow_trans"]
+        for unit, name in enumerate(samplers):
+            source = receivers if name == "u_receivers" else shadow_map.textures.get(
+                name, self.stand_in)
+            source.use(unit)
+            if name in program:
+                program[name].value = unit
+        for name, value in shadow_map.uniforms.items():
+            if name in program:
+                program[name].value = value
+        self.vao.render(moderngl.TRIANGLES, vertices=3)
+        fbo.release()
+        self.runs += 1
+        return ShadowVisibility(texture, SHADOW_PER_TARGET_TEXEL)
+
+    def release(self) -> None:
+        if self.program is not None:
+            self.vao.release()
+            self.program.release()
+            self.program = self.vao = None
 
 
 def _frame(direction: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -341,7 +341,9 @@ def run_benchmark(options: argparse.Namespace, diagnostics: Diagnostics,
         "resolution": [session.bake.width, session.bake.height], "samples": options.samples,
         "stage_lights": len(session.scene_lights),
         "bake_seconds": opened["phase_seconds"]["bake"],
-        "open_seconds": opened["phase_seconds"]["open"]}
+        "open_seconds": opened["phase_seconds"]["open"],
+        # What opening compiled (most of "open" on llvmpipe) and the disk cache.
+        "shaders": opened.get("shaders")}
     with session:
         if options.light not in session.scene_lights:
             raise LightspeedError(f"{options.light}: no such light on the stage (--light)")
@@ -393,6 +395,16 @@ def _percent(value: float | None) -> str:
     return "-" if value is None else f"{100 * value:+.2f}%"
 
 
+def _compile_text(shaders: dict | None) -> str:
+    """", of which compiling N programs X s (disk cache: +E entries)"."""
+    if not shaders:
+        return ""
+    added = shaders.get("disk_cache", {}).get("entries_added")
+    cache = "disk cache off" if added is None else f"disk cache +{added} entries"
+    return (f", of which compiling {shaders['programs_compiled']} programs "
+            f"{shaders['compile_seconds']:.2f} s ({cache})")
+
+
 def _ratio(value: float | None) -> str:
     return "-" if value is None else f"{value:.2f}x"
 
@@ -410,7 +422,8 @@ def format_report(report: dict) -> str:
              f"  {w}x{h}, {report['samples']}x{report['samples']} samples, bake "
              f"{report['bake']} ({report['previous_bake']}) on {report['gl_renderer']}",
              f"  {report['machine']['platform']}, {report['machine']['cpu_count']} CPUs",
-             f"  bake {report['bake_seconds']:.2f} s, open {report['open_seconds']:.2f} s",
+             f"  bake {report['bake_seconds']:.2f} s, open {report['open_seconds']:.2f} s"
+             + _compile_text(report.get("shaders")),
              "", f"  {'':34s}" + "".join(f"{level:>10s}" for level in LEVEL_NAMES),
              _row("first image (ms)", report["first_image_seconds"]),
              f"  {report['stage_lights']} stage lights, {len(one['edits'])} edits of "

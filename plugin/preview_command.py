@@ -18,6 +18,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from lightspeed.graph.gl_context import shader_cache_entries, shader_cache_status
 from lightspeed.specialize.diagnostics import Diagnostics, LightspeedError
 
 LEVEL_NAMES = ("coarse", "half", "pixel", "final")
@@ -218,13 +219,29 @@ def open_preview(args, diagnostics: Diagnostics, progress: Callable,
         write_bake(bake, layer)
     report["phase_seconds"]["bake"] = time.perf_counter() - clock
     clock = time.perf_counter()
-    progress("compiling shaders", 0.0)
+    entries_before = shader_cache_entries()
+    # The session reports its compile ("compiling", fraction) as it goes:
+    # the CLI's progress bar, a host's status line.
     session = PreviewSession(scene, bake, diagnostics=diagnostics,
-                             shadows=getattr(args, "shadows", "on") != "off")
-    progress("compiling shaders", 1.0)
+                             shadows=getattr(args, "shadows", "on") != "off", progress=progress)
     report["phase_seconds"]["open"] = time.perf_counter() - clock
     report["gl_renderer"] = session.graph.renderer
+    report["shaders"] = shader_report(session, entries_before)
     return session, report
+
+
+def shader_report(session, entries_before: int | None) -> dict[str, Any]:
+    """The ``shaders`` key of a preview's result: the programs the session
+    compiled (how many, their compile and first-draw seconds, the slowest)
+    and Mesa's disk cache - its state, and its entries before the session
+    opened and now: the entries added are the cache's own count of what
+    was compiled from scratch (none when every program was a cache hit)."""
+    cache = shader_cache_status()
+    after = shader_cache_entries(cache, settle=True)
+    added = None if after is None or entries_before is None else after - entries_before
+    return {**session.graph.log.summary(),
+            "disk_cache": {**cache.as_dict(), "entries_before": entries_before,
+                           "entries_after": after, "entries_added": added}}
 
 
 def timed_levels(session, levels=LEVEL_NAMES) -> tuple[dict[str, float], np.ndarray]:
@@ -303,6 +320,9 @@ def cmd_preview(args, diagnostics: Diagnostics, progress: Callable, sync: Callab
                     "level": args.level, "edits": json.dumps([t for t in args.set])}
         report["outputs"] = write_preview(session, args.level, image, exr, png, args, metadata)
         report["level"] = args.level
+    # Again at the end: the programs compiled since (the display transform,
+    # an edit's new light variant) and the cache's entries once written.
+    report["shaders"] = shader_report(session, report["shaders"]["disk_cache"]["entries_before"])
     report["_text"] = preview_summary(report)
     return report
 

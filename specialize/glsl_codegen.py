@@ -1,6 +1,6 @@
 """GLSL generation for the dynamic half of a specialized shader (paper 3.2.2).
 
-DESIGN.md section 3.3: the dynamic program reads the deep framebuffer's cache
+docs/architecture.md section 3.3: the dynamic program reads the deep framebuffer's cache
 channels and the editable parameters, runs the light loop and returns one
 light's contribution - or, with no light, the light-independent term.  This
 module translates such an IR `Program` (and the light's own IR program, which
@@ -809,9 +809,15 @@ class _ShaderBuilder:
     def context_call(self, em: _BodyEmitter, node: Call) -> str:
         op, args = node.op, node.args
         if op in ("shadow", "shadow_dir"):
-            # Without transparent casters the lookup has no translucency maps.
-            translucent = getattr(self.services, "translucent_shadows", True)
-            self.helpers.add("shadow" if translucent else "shadow_opaque")
+            # The hooks read the sample's visibility, which the preview's
+            # visibility pass looks up at the sample's P: a query at any
+            # other point has no value there.
+            point = args[0]
+            if not (isinstance(point, Global) and point.name == "P") and not (
+                    isinstance(point, CacheRead) and point.name == "global:P"):
+                raise em.error(f"{op}() at a point other than the shading point P (the "
+                               "preview's shadow visibility is one value per sample)")
+            self.helpers.add("shadow")
             hook = "ls_shadow_hook" if op == "shadow" else "ls_shadow_dir_hook"
             return (f"{hook}({_vec(em, args[0], 3)}, {_vec(em, args[1], 3)}, "
                     f"{_scalar(em, args[2], 'int')})")
@@ -1456,6 +1462,9 @@ def generate_shader(dynamic: Program, light: Any, layout: ChannelLayout, *, name
     body += [f"    uvec4 ls_i{t} = texelFetch(u_ch_i{t}, ls_texel, 0);"
              for t in sorted(sb.int_textures)]
     body += ["    " + line for line in channel_inits + linked_code]
+    if "shadow" in sb.helpers:  # the sample's visibility, for every shadow hook
+        body += ["#ifdef LS_SAMPLE_LIST", "    ls_visibility = ls_shadow_visibility();",
+                 "#endif"]
     if light is not None:
         # One light's contribution is the surface lit minus the surface unlit
         # - the reference's per-light definition - so emission and ambient

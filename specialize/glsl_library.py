@@ -3,7 +3,7 @@
 Every function here reproduces the numpy implementation in `builtins.py` (or,
 for the renderer built-ins, `ies_profile.py`, `environment_map.py` and
 `textures.py`) in float32, so the dynamic program on the GPU agrees with the
-interpreter that proves it (DESIGN.md section 5, step 2).  Where GLSL's own
+interpreter that proves it (docs/architecture.md section 5, step 2).  Where GLSL's own
 built-in differs from numpy's definition it is not used:
 
 * ``pow`` of a negative base or of 0, ``smoothstep`` with equal edges, ``mod``
@@ -30,7 +30,7 @@ from . import blackbody
 
 __all__ = ["DEGREES", "RADIANS", "SNIPPETS", "bilinear_function", "environment_functions",
            "glsl_float", "glsl_int", "ies_function", "library_source", "search_code",
-           "wrap_int32"]
+           "shadow_visibility_source", "wrap_int32"]
 
 # numpy's float32 np.radians / np.degrees multiply by these float32 constants.
 RADIANS = float(np.radians(np.float32(1.0)))
@@ -234,20 +234,60 @@ float ls_finite(float x) { return isnan(x) || isinf(x) ? 0.0 : x; }
 float ls_non_finite(vec3 c) { return any(isnan(c)) || any(isinf(c)) ? 1.0 : 0.0; }
 """
 
-_SHADOW_HEAD = """// SHADOW HOOKS (paper 6.1).  A full shader (the interpreter's oracle path)
+# The shadow lookup (paper 6.1) runs in a pass of its own, once per light
+# and refinement level (`shadow_visibility_source`, graph/shadow_maps.py):
+# a light shader only reads each sample's visibility.  Compiled into every
+# light shader - and once per light sample of the unrolled loop - the
+# lookup's unrolled filter loops (92 texel fetches, per light sample) were
+# most of what llvmpipe compiled for a preview (issue 14: 28 of the demo's
+# 45 s of compile, link and machine code for its 89 shade programs).
+_SHADOW = """// SHADOW HOOKS (paper 6.1).  A full shader (the interpreter's oracle path)
 // computes every light sample unoccluded, as the interpreter does for points
 // without a shadow query (ShadingServices.shadow = None).  In the preview's
-// sample-list mode the host binds the light's shadow map: a cube atlas of
-// distances from the light's centre (six faces side by side) for local
-// lights, an orthographic map of depths along the light for distant ones,
-// and for a dome each sample's visibility of the sky, ray-cast at bake time.
-// Lookups are percentage-closer with a blocker search (PCSS): the penumbra
-// widens with the light's size and the receiver's distance behind the
-// blocker, so area lights cast soft shadows.  The visibility depends on the
-// point only, so it is computed once for all of a light's samples there.
+// sample-list mode the host binds each shading sample's visibility of the
+// light: for a light with a shadow map, what the visibility pass looked up in
+// the map at the sample's point P (graph/shadow_maps.py), laid out like this
+// pass's target - the texel the fragment writes; for a dome, its visibility
+// ray-cast at bake time, laid out like the channels.  The visibility depends
+// on the point only (the hooks are called at P), so it is one number for all
+// of a light's samples there, read once per sample (main() sets it).
 #ifdef LS_SAMPLE_LIST
-uniform int u_shadow_kind;          // 0 none, 1 cube atlas, 2 orthographic, 3 dome
-                                    // (u_shadow_map: each sample's baked visibility)
+uniform int u_shadow_kind;          // 0 none, 1 per target texel (a shadow map's),
+                                    // 2 per channel texel (the dome's baked visibility)
+uniform sampler2D u_shadow_map;     // the samples' visibility
+float ls_visibility = 1.0;          // this sample's
+float ls_shadow_visibility() {
+    if (u_shadow_kind == 0) return 1.0;
+    ivec2 at = u_shadow_kind == 1 ? ivec2(gl_FragCoord.xy) : ls_sample_texel;
+    return texelFetch(u_shadow_map, at, 0).r;
+}
+#endif
+float ls_shadow_hook(vec3 p, vec3 target, int light_index) {
+#ifdef LS_SAMPLE_LIST
+    return ls_visibility;
+#else
+    return 1.0;
+#endif
+}
+float ls_shadow_dir_hook(vec3 p, vec3 direction, int light_index) {
+#ifdef LS_SAMPLE_LIST
+    return ls_visibility;
+#else
+    return 1.0;
+#endif
+}"""
+
+_VISIBILITY_HEAD = """#version 430 core
+// The shadow-visibility pass (paper 6.1): per texel of a refinement level's
+// radiance layout, the visibility of one light at that shading sample's
+// point P, looked up in the light's shadow map - a cube atlas of distances
+// from the light's centre (six faces side by side) for local lights, an
+// orthographic map of depths along the light for distant ones.  Lookups
+// are percentage-closer with a blocker search (PCSS): the penumbra widens
+// with the light's size and the receiver's distance behind the blocker, so
+// area lights cast soft shadows.
+uniform sampler2D u_receivers;      // per texel: P, and w 1 where a sample is
+uniform int u_shadow_projection;    // 1 cube atlas, 2 orthographic
 uniform sampler2D u_shadow_map;
 uniform vec3 u_shadow_center;       // cube: the light's centre
 uniform vec3 u_shadow_f;            // ortho frame: along the light, right, up
@@ -257,6 +297,7 @@ uniform vec4 u_shadow_box;          // ortho: x0, y0, 1 / width, 1 / height
 uniform int u_shadow_size;          // texels per cube face / ortho side
 uniform float u_shadow_light_size;  // cube: light radius; ortho: tan(half angle)
 uniform float u_shadow_texel;       // ortho: world size of a texel
+layout(location = 0) out float ls_visibility;
 """
 _SHADOW_TRANSLUCENT_UNIFORMS = """\
 uniform int u_shadow_has_trans;     // 1: transparent casters have maps too
@@ -269,8 +310,6 @@ const vec3 LS_FACE_R[6] = vec3[6](vec3(0, 0, -1), vec3(0, 0, 1), vec3(1, 0, 0),
                                   vec3(1, 0, 0), vec3(1, 0, 0), vec3(-1, 0, 0));
 const vec3 LS_FACE_U[6] = vec3[6](vec3(0, 1, 0), vec3(0, 1, 0), vec3(0, 0, -1),
                                   vec3(0, 0, 1), vec3(0, 1, 0), vec3(0, 1, 0));
-vec3 ls_sh_last_p = vec3(1e30);
-float ls_sh_last_v = 1.0;
 // The map's texel at (face, x, y), x and y clamped inside the face.
 float ls_sh_fetch(int face, ivec2 t) {
     t = clamp(t, ivec2(0), ivec2(u_shadow_size - 1));
@@ -304,7 +343,7 @@ _SHADOW_LOOKUP = """float ls_shadow_lookup(vec3 p) {
     int face = 0;
     vec2 uv;
     float depth, texel_angle, bias, penumbra_per_depth;
-    if (u_shadow_kind == 1) {
+    if (u_shadow_projection == 1) {
         vec3 d = p - u_shadow_center;
         vec3 a = abs(d);
         face = a.x >= a.y && a.x >= a.z ? (d.x > 0.0 ? 0 : 1)
@@ -337,10 +376,10 @@ _SHADOW_LOOKUP = """float ls_shadow_lookup(vec3 p) {
     if (blockers == 0.0) return through;
     blocker_depth /= blockers;
     // Penumbra width in world units at the receiver, then in texels.
-    float width = u_shadow_kind == 1
+    float width = u_shadow_projection == 1
         ? penumbra_per_depth * (depth - blocker_depth) / max(blocker_depth, 1e-4)
         : penumbra_per_depth * (depth - blocker_depth);
-    float texel_world = u_shadow_kind == 1 ? depth * texel_angle : u_shadow_texel;
+    float texel_world = u_shadow_projection == 1 ? depth * texel_angle : u_shadow_texel;
     float radius = clamp(width / max(texel_world, 1e-8), 1.0, 12.0);
     float lit = 0.0;
     for (int j = -3; j <= 3; ++j) {
@@ -352,30 +391,23 @@ _SHADOW_LOOKUP = """float ls_shadow_lookup(vec3 p) {
     }
     return lit / 49.0 * through;
 }
-float ls_shadow_visibility(vec3 p) {
-    if (u_shadow_kind == 0) return 1.0;
-    if (u_shadow_kind == 3) return texelFetch(u_shadow_map, ls_sample_texel, 0).r;
-    if (p != ls_sh_last_p) { ls_sh_last_p = p; ls_sh_last_v = ls_shadow_lookup(p); }
-    return ls_sh_last_v;
+void main() {
+    vec4 receiver = texelFetch(u_receivers, ivec2(gl_FragCoord.xy), 0);
+    // A texel no sample occupies (the rows' padding) is lit.
+    ls_visibility = receiver.w > 0.5 ? ls_shadow_lookup(receiver.xyz) : 1.0;
 }
-#endif
-float ls_shadow_hook(vec3 p, vec3 target, int light_index) {
-#ifdef LS_SAMPLE_LIST
-    return ls_shadow_visibility(p);
-#else
-    return 1.0;
-#endif
-}
-float ls_shadow_dir_hook(vec3 p, vec3 direction, int light_index) {
-#ifdef LS_SAMPLE_LIST
-    return ls_shadow_visibility(p);
-#else
-    return 1.0;
-#endif
-}"""
-_SHADOW = (_SHADOW_HEAD + _SHADOW_TRANSLUCENT_UNIFORMS + _SHADOW_FETCH + _SHADOW_TRANSLUCENCY
-           + _SHADOW_LOOKUP)
-_SHADOW_OPAQUE = _SHADOW_HEAD + _SHADOW_FETCH + _SHADOW_OPAQUE_CASTERS + _SHADOW_LOOKUP
+"""
+
+
+def shadow_visibility_source(translucent: bool) -> str:
+    """The fragment shader of the shadow-visibility pass: the PCSS lookup
+    above at each texel's receiver point.  ``translucent``: the shot has
+    transparent casters, whose two extra maps the lookup then reads."""
+    if translucent:
+        return (_VISIBILITY_HEAD + _SHADOW_TRANSLUCENT_UNIFORMS + _SHADOW_FETCH
+                + _SHADOW_TRANSLUCENCY + _SHADOW_LOOKUP)
+    return _VISIBILITY_HEAD + _SHADOW_FETCH + _SHADOW_OPAQUE_CASTERS + _SHADOW_LOOKUP
+
 
 _LATLONG = """// environment_map.direction_to_st / st_to_direction (the lat-long frame).
 vec2 ls_dir_to_st(vec3 d) {
@@ -415,7 +447,6 @@ SNIPPETS: dict[str, Snippet] = {
     "blackbody": Snippet(_blackbody_snippet()),
     "finite": Snippet(_FINITE),
     "shadow": Snippet(_SHADOW),
-    "shadow_opaque": Snippet(_SHADOW_OPAQUE),  # the same hooks, every caster opaque
     "latlong": Snippet(_LATLONG, ("atan2", "asin", "dot")),
     "uniform_env": Snippet(_UNIFORM_ENV, ("constants",)),
 }

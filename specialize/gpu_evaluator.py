@@ -1,4 +1,4 @@
-"""Run generated dynamic shaders on the GPU with moderngl (DESIGN.md 3.3, 3.6).
+"""Run generated dynamic shaders on the GPU with moderngl (docs/architecture.md 3.3, 3.6).
 
 The deep framebuffer lives on the GPU as textures (paper chapter 3: "real-time
 GPU shaders that access the deep framebuffer as textures"): shading sample i
@@ -235,8 +235,14 @@ class GpuEvaluator:
                                time.perf_counter() - start)
 
     def _light_link_texture(self, link: np.ndarray) -> tuple[Any, int]:
+        """The light-link table as an R8UI texture, power-of-two sized
+        whatever the prim count: llvmpipe generates a shader's machine code
+        anew for a texture of the other kind, so lights with and without a
+        link (a 1x1 table) share one."""
         link = np.asarray(link).reshape(-1).astype(bool)
-        width, height = _grid(max(1, link.size), self.max_width)
+        count = max(1, link.size)
+        width = min(1 << (count - 1).bit_length(), 1 << (self.max_width.bit_length() - 1))
+        height = 1 << (-(-count // width) - 1).bit_length()
         key = (width, height)
         tex = self._link_textures.get(key)
         if tex is None:

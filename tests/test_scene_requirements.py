@@ -171,9 +171,17 @@ def check_transparency(scene, bake, report, directory):
     np.testing.assert_allclose(
         bake.shadow_geometry.opacity[bake.shadow_geometry.prim_id == pane], PANE_OPACITY)
     assert data["materials_evaluating_opacity"] == 1
-    # Every light shader reads the translucency maps (two materials, one light).
-    assert data["translucent_shadow_shaders"] == light_shader_count(bake) == 2
-    assert {"u_shadow_trans", "u_shadow_trans_depth"} <= samplers_of(bake)
+    # The translucency maps are read where the shadow lookup is: the
+    # preview's visibility pass (graph/shadow_maps.py), its translucent
+    # variant for this shot; the light shaders (two materials, one light)
+    # only read each sample's visibility.
+    assert data["translucent_shadow_lookup"] and light_shader_count(bake) == 2
+    assert not {"u_shadow_trans", "u_shadow_trans_depth"} & samplers_of(bake)
+    from lightspeed.delegate.preview_session import PreviewSession
+
+    with PreviewSession(scene, bake, shadows=True) as session:
+        assert session.graph.visibility_node.translucent
+        assert "u_shadow_trans" in session.graph.visibility_node.program_spec().samplers
 
 
 def check_motion_blur(scene, bake, report, directory):
