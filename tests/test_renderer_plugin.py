@@ -34,7 +34,8 @@ import pytest
 from lightspeed.renderer_plugin import LightspeedRendererPlugin, create_renderer_plugin
 
 REPO = Path(__file__).resolve().parents[1]
-(CHECKOUT_PLUGIN,) = json.loads((REPO / "plugInfo.json").read_text())["Plugins"]
+# The declaration lives in plugin/plugInfo.json; the root plugInfo.json includes it.
+(CHECKOUT_PLUGIN,) = json.loads((REPO / "plugin" / "plugInfo.json").read_text())["Plugins"]
 LIGHTSPEED = CHECKOUT_PLUGIN["Info"]["Types"]["LightspeedRendererPlugin"]
 # What a Hydra of any version instantiates renderers from (HdxRendererPlugin
 # was the base before USD 0.19.11).

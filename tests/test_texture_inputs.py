@@ -93,13 +93,14 @@ def run_json(capsys, *args) -> tuple[int, dict]:
 
 
 def rendered_and_baked(capsys, stage: Path) -> list[np.ndarray]:
-    """The beauty RGB of `lightspeed render` and of the bake's CPU preview."""
+    """The beauty RGB of `lightspeed render` and of the bake's CPU preview
+    (the glow alone: no default lights for these light-less stages)."""
     render_exr, preview_exr = stage.with_name("render.exr"), stage.with_name("preview.exr")
     code, report = run_json(capsys, "render", str(stage), "--samples", "1",
-                            "--out", str(render_exr))
+                            "--default-lights", "none", "--out", str(render_exr))
     assert code == 0, report.get("error")
     code, report = run_json(capsys, "bake", str(stage), "--samples", "1",
-                            "--cpu-preview", str(preview_exr))
+                            "--default-lights", "none", "--cpu-preview", str(preview_exr))
     assert code == 0, report.get("error")
     images = []
     for exr in (render_exr, preview_exr):
