@@ -57,6 +57,8 @@ def renderer_name(ctx: Any) -> str:
 CACHE_FOLDERS = {"multi-file": "mesa_shader_cache", "single-file": "mesa_shader_cache_sf",
                  "database": "mesa_shader_cache_db"}
 DEFAULT_CACHE_MAX_SIZE = "1G"  # Mesa's default
+SETTLE_QUIET = 0.3  # seconds without a new entry: Mesa's writer thread is done
+SETTLE_LIMIT = 10.0  # at most this long waiting for it
 
 
 @dataclass(frozen=True)
@@ -151,19 +153,23 @@ def shader_cache_entries(status: ShaderCacheStatus | None = None, *,
     """How many entries Mesa's multi-file cache holds (one file per compiled
     program or generated machine code, in folders named by the first two hex
     digits of its key); None when there is no such cache to count.
-    ``settle``: Mesa writes entries from a thread of its own, so count again
-    (every 20 ms, for at most 0.5 s) until two counts agree."""
+    ``settle``: Mesa writes entries from a thread of its own, and a process
+    that exits first loses what is still queued (the next one compiles it
+    again), so count until the count has held for `SETTLE_QUIET` seconds
+    (at most `SETTLE_LIMIT`)."""
     status = status if status is not None else shader_cache_status()
     if not status.enabled or status.layout != "multi-file" or status.directory is None:
         return None
     count = _count_entries(status.directory)
-    deadline = time.monotonic() + 0.5
+    deadline = time.monotonic() + SETTLE_LIMIT
+    quiet_since = time.monotonic()
     while settle and time.monotonic() < deadline:
-        time.sleep(0.02)
+        time.sleep(0.05)
         again = _count_entries(status.directory)
-        if again == count:
+        if again != count:
+            count, quiet_since = again, time.monotonic()
+        elif time.monotonic() - quiet_since >= SETTLE_QUIET:
             break
-        count = again
     return count
 
 

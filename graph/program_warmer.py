@@ -40,6 +40,7 @@ from typing import Any
 HELPER_ENV = "LIGHTSPEED_COMPILE_HELPER"
 MIN_PROGRAMS = 8  # fewer: the helper's start (~0.4 s) costs more than it saves
 WAIT_LIMIT = 120.0  # seconds to wait on a program the helper started, at most
+REAP_SECONDS = 10.0  # a closed helper's time to finish its program and flush the cache
 
 
 @dataclass
@@ -175,14 +176,33 @@ class CompileHelper:
         return False
 
     def close(self) -> None:
+        """Tell the helper the preview has every program (its last index),
+        so it stops after the program it is drawing and lets Mesa's cache
+        thread write what it compiled - killing it would lose those
+        entries, and the next preview would compile them again.  It is
+        reaped in the background (killed after `REAP_SECONDS`)."""
         self.alive = False
         if self.process.poll() is None:
+            try:
+                if not self._sent.is_set():  # mid-payload: nothing of use to keep
+                    raise ValueError
+                self.process.stdin.write(f"{self.count}\n".encode())
+                self.process.stdin.close()
+            except (OSError, ValueError):
+                self.process.kill()
+        threading.Thread(target=self._reap, daemon=True,
+                         name="lightspeed-compile-helper-reaper").start()
+
+    def _reap(self) -> None:
+        try:
+            self.process.wait(timeout=REAP_SECONDS)
+        except subprocess.TimeoutExpired:
             self.process.kill()
-        self.process.wait()
+            self.process.wait()
         for stream in (self.process.stdin, self.process.stdout):
             try:
                 stream.close()
-            except OSError:
+            except (OSError, ValueError):
                 pass
 
 
@@ -225,7 +245,8 @@ def main() -> int:
     """``python -m lightspeed.graph.program_warmer``: specs as one JSON line
     on stdin, then the preview's next index per line; programs from the
     back, each reported "start i" and "done i" on stdout, until the
-    preview's index is reached (the preview kills it when it is done).
+    preview's index is reached (the preview sends its last index when it is
+    done).
     Without a preview on the other end (stdin closed), every program."""
     from .gl_context import headless_context, shader_cache_entries
 

@@ -237,7 +237,9 @@ def shader_report(session, entries_before: int | None) -> dict[str, Any]:
     opened and now: the entries added are the cache's own count of what
     was compiled from scratch (none when every program was a cache hit)."""
     cache = shader_cache_status()
-    after = shader_cache_entries(cache, settle=True)
+    after = shader_cache_entries(cache)
+    if after is not None and after != entries_before:  # compiled: let the cache write it all
+        after = shader_cache_entries(cache, settle=True)
     added = None if after is None or entries_before is None else after - entries_before
     return {**session.graph.log.summary(),
             "disk_cache": {**cache.as_dict(), "entries_before": entries_before,
