@@ -133,3 +133,18 @@ def add_light(stage: Usd.Stage, kind: str, path: str, translate=(0.0, 0.0, 0.0),
             value = Gf.Vec3f(*value)
         attr.Set(value)
     return light
+
+
+def write_ground_under_sun_and_bulb(path: Path) -> Path:
+    """A camera over a Lambert ground quad under a distant sun and a sphere
+    bulb (no ShadowAPI or ShapingAPI applied, so those inputs exist only in
+    the schemas): the command-line tests' shot."""
+    import math
+
+    shot = new_stage(path)
+    add_top_camera(shot, 2.0, (8, 8))
+    add_quad(shot, "/World/Ground", 5.0, material=lambert_material(shot, "/World/Looks/G"))
+    add_light(shot, "distant", "/World/Sun", (0, 0, 5), angle=0.0, intensity=math.pi)
+    add_light(shot, "sphere", "/World/Bulb", (0.3, 0.2, 0.7), radius=0.2, intensity=3.0)
+    shot.Save()
+    return path

@@ -11,7 +11,6 @@ or lie in a folder that cannot be written."""
 from __future__ import annotations
 
 import json
-import math
 import os
 from pathlib import Path
 from typing import Any
@@ -21,7 +20,7 @@ import pytest
 from lightspeed.cli import main
 from lightspeed.preview_command import typed_edits
 
-from stage_factory import add_light, add_quad, add_top_camera, lambert_material, new_stage
+from stage_factory import write_ground_under_sun_and_bulb
 
 RES = "8x8"
 
@@ -31,13 +30,7 @@ def stage(tmp_path_factory) -> Path:
     """A ground quad under a sun and a bulb (no ShadowAPI or ShapingAPI
     applied, so those inputs exist only in the schemas)."""
     path = tmp_path_factory.mktemp("contract") / "shot.usda"
-    shot = new_stage(path)
-    add_top_camera(shot, 2.0, (8, 8))
-    add_quad(shot, "/World/Ground", 5.0, material=lambert_material(shot, "/World/Looks/G"))
-    add_light(shot, "distant", "/World/Sun", (0, 0, 5), angle=0.0, intensity=math.pi)
-    add_light(shot, "sphere", "/World/Bulb", (0.3, 0.2, 0.7), radius=0.2, intensity=3.0)
-    shot.Save()
-    return path
+    return write_ground_under_sun_and_bulb(path)
 
 
 def refusal(capsys, *args: str) -> str:

@@ -7,14 +7,13 @@ written: the folder holding the stage holds nothing new afterwards."""
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import pytest
 
 from lightspeed.cli import main
 
-from stage_factory import add_light, add_quad, add_top_camera, lambert_material, new_stage
+from stage_factory import write_ground_under_sun_and_bulb
 
 RES = "8x8"
 
@@ -25,13 +24,7 @@ def stage(tmp_path, monkeypatch) -> Path:
     also the working directory (where default outputs go)."""
     monkeypatch.chdir(tmp_path)
     path = tmp_path / "shot.usda"
-    shot = new_stage(path)
-    add_top_camera(shot, 2.0, (8, 8))
-    add_quad(shot, "/World/Ground", 5.0, material=lambert_material(shot, "/World/Looks/G"))
-    add_light(shot, "distant", "/World/Sun", (0, 0, 5), angle=0.0, intensity=math.pi)
-    add_light(shot, "sphere", "/World/Bulb", (0.3, 0.2, 0.7), radius=0.2, intensity=3.0)
-    shot.Save()
-    return path
+    return write_ground_under_sun_and_bulb(path)
 
 
 def refused_before_work(capsys, folder: Path, *args: str) -> str:
