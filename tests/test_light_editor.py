@@ -246,3 +246,43 @@ def test_display_problem_asks_for_a_display_only_where_qt_needs_one():
     assert display_problem({"WAYLAND_DISPLAY": "wayland-0"}, "linux") is None
     assert display_problem({"QT_QPA_PLATFORM": "vnc"}, "linux") is None  # the user's choice
     assert display_problem({}, "darwin") is None and display_problem({}, "win32") is None
+
+
+BARE_STAGE_SESSION = r'''
+import json, sys, time
+import numpy as np
+from lightspeed.light_editor import build_editor, require_qt, set_default_surface_format
+
+QtCore, QtGui, QtWidgets = require_qt()
+set_default_surface_format()
+app = QtWidgets.QApplication([])
+window = build_editor(sys.argv[1], resolution=(48, 32), samples=1)
+window.show()
+start = time.perf_counter()
+while not (window.viewport.render_pass is not None and window.viewport.render_pass.is_converged()):
+    app.processEvents()
+    if time.perf_counter() - start > 600:
+        raise SystemExit("the editor did not converge")
+    time.sleep(0.002)
+app.processEvents()
+image = window.viewport.color.resolve()
+lights = [window.light_list.item(i).text() for i in range(window.light_list.count())]
+print(json.dumps({"lights": lights, "max": float(np.max(image[..., :3])),
+                  "finite": bool(np.isfinite(image).all())}))
+window.close()
+'''
+
+
+def test_the_editor_opens_a_stage_without_camera_or_lights_framed_and_lit(x_display, tmp_path):
+    from lightspeed.shot_defaults import DOME_LIGHT, KEY_LIGHT
+
+    stage = tmp_path / "bare.usda"
+    stage.write_text('#usda 1.0\ndef Sphere "Ball" {}\n')
+    run = subprocess.run([sys.executable, "-c", BARE_STAGE_SESSION, str(stage)],
+                         capture_output=True, text=True, timeout=900,
+                         env={**os.environ, "DISPLAY": x_display, "QT_QPA_PLATFORM": "xcb"})
+    assert run.returncode == 0, run.stderr[-3000:]
+    report = json.loads(run.stdout.strip().splitlines()[-1])
+    assert report["lights"] == [DOME_LIGHT, KEY_LIGHT]
+    assert report["finite"] and report["max"] > 0.0
+    assert stage.read_text() == '#usda 1.0\ndef Sphere "Ball" {}\n'  # the shot is never written
