@@ -164,8 +164,6 @@ def bake_shot(scene: Scene, settings: BakeSettings = BakeSettings(),
     shadow_geometry = _shadow_geometry(scene, tracer, shading)
     clock = time.perf_counter()
     variants = light_variants(scene, settings.light_samples, diagnostics)
-    # The preview sets the same from the stored shadow geometry.
-    services.translucent_shadows = shadow_geometry.translucent
     shaders = {m.name: _material_shaders(m, variants, services) for m in material_bakes}
     timings["glsl"] = time.perf_counter() - clock
 

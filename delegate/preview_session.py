@@ -81,8 +81,6 @@ class PreviewSession:
         self.bake = bake
         self.diagnostics = diagnostics if diagnostics is not None else Diagnostics()
         self.services = ShadingServices(diagnostics=self.diagnostics)
-        # Shadow lookups read translucency maps only where the bake's do.
-        self.services.translucent_shadows = bake.shadow_geometry.translucent
         self.origin = np.asarray(bake.render_origin, np.float64)
         self.materials: dict[str, _MaterialState] = {}
         blocks = [self._block(block) for block in bake.dfb.blocks]

@@ -54,9 +54,6 @@ class ShadingServices:
     light_links: dict[int, np.ndarray] = field(default_factory=dict)
     diagnostics: Diagnostics = field(default_factory=Diagnostics)
     max_anisotropy: int = 8
-    # Whether the shot has shadow casters that let light through: GLSL
-    # shadow lookups read their translucency maps only then.
-    translucent_shadows: bool = True
 
     def __post_init__(self):
         if self.environments is None:
