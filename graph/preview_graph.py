@@ -559,7 +559,12 @@ class PreviewGraph:
     def set_light(self, light: PreviewLight) -> None:
         """Add a light or replace its state (an edit).  A shader it brings
         that no light had (a new light type, a new texture) is compiled
-        and drawn once now - the edit's wait, reported to ``progress``."""
+        and drawn once now - the edit's wait, reported to ``progress``.
+        A light set to the state it has (a host re-syncing every light)
+        changes nothing: the image refined so far stays, no coarse restart."""
+        old = self.lights.get(light.path)
+        if old is not None and old.content_hash == light.content_hash:
+            return
         self._first_draws([light])
         self.lights[light.path] = light
         self._version += 1

@@ -227,6 +227,19 @@ def test_progressive_rendering_starts_coarse_and_converges(session):
     np.testing.assert_array_equal(session.render().image, session.render_level("final"))
 
 
+def test_setting_a_light_to_the_state_it_has_keeps_the_converged_image(session):
+    sun = light_params(session, "/World/Lights/Sun")
+    session.set(sun.param_paths["intensity"], 1.75)
+    converged = session.render()
+    assert converged.converged
+    session.set(sun.param_paths["intensity"], 1.75)  # a host re-syncing every light
+    again = session.render(budget_ms=0.0)
+    assert again.converged and again.level == "final"
+    np.testing.assert_array_equal(again.image, converged.image)
+    session.set(sun.param_paths["intensity"], 1.5)  # a real edit still restarts coarse
+    assert session.render(budget_ms=0.0).level == "coarse"
+
+
 def test_scatter_resolve_gives_the_gather_image(shot):
     scene, bake, _ = shot
     with PreviewSession(scene, bake, resolve_mode="scatter", shadows=False) as scatter:
