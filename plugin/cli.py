@@ -34,7 +34,7 @@ import sys
 import time
 from typing import Any, Sequence
 
-from lightspeed.command_checks import check_output_file, check_output_folder, is_time_code
+from lightspeed.command_checks import is_time_code
 from lightspeed.specialize.diagnostics import Diagnostics, LightspeedError
 
 DEFAULT_SAMPLES = 4
@@ -598,8 +598,9 @@ def cmd_specialize(args, diagnostics: Diagnostics, progress: Progress) -> dict:
                                                 specialize_scene)
     from lightspeed.delegate.scene_sync import sync_stage
 
-    out_dir = args.out or f"{os.path.splitext(os.path.basename(args.stage))[0]}.glsl"
-    check_output_folder("--out", out_dir)
+    from lightspeed.command_checks import output_path
+
+    out_dir = output_path(args, "--out")  # checked before the command (`check_before_work`)
     progress("sync", 0.0)
     shot = open_shot_defaults(args, diagnostics)
     shot.save(diagnostics)
@@ -665,18 +666,13 @@ def _specialization_table(report: list[dict], variants: list[str]) -> str:
 
 
 def cmd_bake(args, diagnostics: Diagnostics, progress: Progress) -> dict:
-    from lightspeed.bake.bake_assets import (bake_folder_path, bake_layer_path, bake_status,
-                                             write_bake)
+    from lightspeed.bake.bake_assets import bake_status, write_bake
     from lightspeed.bake.bake_pipeline import bake_name, bake_shot
     from lightspeed.bake.input_hashes import scene_input_hashes
 
-    layer = args.out or bake_layer_path(args.stage)
-    check_output_file("--out", layer)
-    assets = bake_folder_path(layer)
-    if os.path.exists(assets) and not os.path.isdir(assets):
-        raise LightspeedError(f"--out {layer}: its asset folder {assets} is a file")
-    if args.cpu_preview:
-        check_output_file("--cpu-preview", args.cpu_preview)
+    from lightspeed.command_checks import output_path
+
+    layer = output_path(args, "--out")  # checked before the command (`check_before_work`)
     scene = _sync_shot(args.stage, args, diagnostics, progress)
     settings = bake_settings(args)
     resolution = args.res or scene.render_settings.resolution

@@ -143,6 +143,13 @@ def check_options(args) -> None:
             if _same_file(path, earlier):
                 raise LightspeedError(f"{option} {path}: is also {other}; each output needs "
                                       "a file of its own")
+    if args.command == "bake":
+        from lightspeed.bake.bake_assets import bake_folder_path
+
+        layer = output_path(args, "--out")
+        assets = bake_folder_path(layer)
+        if os.path.exists(assets) and not os.path.isdir(assets):
+            raise LightspeedError(f"--out {layer}: its asset folder {assets} is a file")
     if args.command == "preview" and args.no_bake and args.layer and os.path.isdir(args.layer):
         raise LightspeedError(f"--layer {args.layer}: is a directory, not a bake layer file")
     if getattr(args, "display", None) or getattr(args, "view", None):
