@@ -44,10 +44,16 @@ def open_with_lighting(stage_path: str) -> tuple[Usd.Stage, Sdf.Layer]:
     layer = Sdf.Layer.FindOrOpen(path) if os.path.exists(path) else Sdf.Layer.CreateNew(path)
     if layer is None:
         raise LightspeedError(f"{path}: the lighting layer could not be opened or created")
+    attach_lighting_layer(stage, layer)
+    return stage, layer
+
+
+def attach_lighting_layer(stage: Usd.Stage, layer: Sdf.Layer) -> None:
+    """The lighting layer as the session layer's strongest sublayer: over
+    the shot, under viewport state (mute, solo)."""
     session = stage.GetSessionLayer()
     if layer.identifier not in session.subLayerPaths:
         session.subLayerPaths.insert(0, layer.identifier)
-    return stage, layer
 
 
 @dataclass

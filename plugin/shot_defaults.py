@@ -48,13 +48,14 @@ from dataclasses import dataclass, field
 
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux
 
-from lightspeed.bake.atomic_files import atomic_write
-from lightspeed.delegate.camera_sync import DEFAULT_RESOLUTION, find_render_settings
+from lightspeed.bake.atomic_files import atomic_write, write_bytes
+from lightspeed.bake.scene import RenderSettings
+from lightspeed.delegate.camera_sync import sync_render_settings
 from lightspeed.delegate.light_sync import LIGHT_SCHEMAS
 from lightspeed.delegate.stage_loading import open_stage
 from lightspeed.specialize.diagnostics import Diagnostics, InputError, LightspeedError
 
-from .lighting_layer import lighting_layer_path
+from .lighting_layer import attach_lighting_layer, lighting_layer_path
 
 DEFAULTS_ROOT = "/LightspeedDefaults"
 FRAMING_CAMERA = f"{DEFAULTS_ROOT}/FramingCamera"
@@ -311,7 +312,9 @@ def apply_shot_defaults(stage: Usd.Stage, layer: Sdf.Layer | None, *,
     saved here (the light editor saves when the user does)."""
     check_default_lights(default_lights)
     time = stage.GetStartTimeCode() if frame is None else float(frame)
-    chosen = camera or _settings_camera(stage)
+    # The render settings as the sync reads them (its warnings are the sync's to give).
+    settings = sync_render_settings(stage, resolution, Diagnostics())
+    chosen = camera or settings.camera_path
     own_cameras = shot_cameras(stage)
     use_framing = chosen is None and not own_cameras
     if chosen is None and own_cameras:
@@ -329,7 +332,7 @@ def apply_shot_defaults(stage: Usd.Stage, layer: Sdf.Layer | None, *,
         if layer is None:
             layer = Sdf.Layer.CreateAnonymous(name)
             attach_lighting_layer(stage, layer)
-        placement = _framing_for(stage, time, resolution)
+        placement = _framing_for(stage, time, settings)
         with Usd.EditContext(stage, layer):
             UsdGeom.Scope.Define(stage, DEFAULTS_ROOT)
             if need_camera:
@@ -348,29 +351,11 @@ def apply_shot_defaults(stage: Usd.Stage, layer: Sdf.Layer | None, *,
                         authored, framing_camera=use_framing, default_lights=rig, layer=layer)
 
 
-def _framing_for(stage: Usd.Stage, time: float, resolution) -> FramingCamera:
-    settings = find_render_settings(stage)
-    purposes: tuple[str, ...] = ("default", "render")
-    image = resolution
-    if settings is not None:
-        included = settings.GetIncludedPurposesAttr()
-        if included.HasAuthoredValue():
-            purposes = tuple(str(p) for p in included.Get())
-        if image is None:
-            authored = settings.GetResolutionAttr().Get()
-            if authored is not None and all(v > 0 for v in authored):
-                image = tuple(authored)
-    width, height = image or DEFAULT_RESOLUTION
+def _framing_for(stage: Usd.Stage, time: float, settings: RenderSettings) -> FramingCamera:
+    width, height = settings.resolution
     up = "Z" if UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z else "Y"
-    return framing_camera(renderable_bounds(stage, time, purposes), up, width / height)
-
-
-def _settings_camera(stage: Usd.Stage) -> str | None:
-    settings = find_render_settings(stage)
-    if settings is None:
-        return None
-    targets = settings.GetCameraRel().GetForwardedTargets()
-    return str(targets[0]) if targets else None
+    return framing_camera(renderable_bounds(stage, time, settings.included_purposes), up,
+                          width / height)
 
 
 def _open_lighting_layer(path: str) -> Sdf.Layer | None:
@@ -382,25 +367,12 @@ def _open_lighting_layer(path: str) -> Sdf.Layer | None:
     return layer
 
 
-def attach_lighting_layer(stage: Usd.Stage, layer: Sdf.Layer) -> None:
-    """The lighting layer as the session layer's strongest sublayer: over
-    the shot, under viewport state (mute, solo)."""
-    session = stage.GetSessionLayer()
-    if layer.identifier not in session.subLayerPaths:
-        session.subLayerPaths.insert(0, layer.identifier)
-
-
 def _save(layer: Sdf.Layer, path: str, diagnostics: Diagnostics) -> bool:
     """Write the lighting layer to ``path`` aside-and-rename; False (with a
     warning) where the folder cannot be written."""
-    text = layer.ExportToString()
-
-    def write(temp: str) -> None:
-        with open(temp, "w", encoding="utf-8") as f:
-            f.write(text)
-
+    text = layer.ExportToString().encode("utf-8")  # as bake_assets writes the bake layer
     try:
-        atomic_write(path, write, what="lighting layer")
+        atomic_write(path, lambda temp: write_bytes(temp, text), what="lighting layer")
     except (OSError, LightspeedError) as exc:
         diagnostics.warn("lighting-layer", path, f"{exc}; the framing camera and default "
                          "lights hold for this command only")
