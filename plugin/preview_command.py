@@ -226,19 +226,24 @@ def open_preview(args, diagnostics: Diagnostics, progress: Callable,
                              shadows=getattr(args, "shadows", "on") != "off", progress=progress)
     report["phase_seconds"]["open"] = time.perf_counter() - clock
     report["gl_renderer"] = session.graph.renderer
-    report["shaders"] = shader_report(session, entries_before)
+    # Counted, not waited for: the first image should not wait on Mesa's
+    # cache writer (`cmd_preview` waits for it at the end).
+    report["shaders"] = shader_report(session, entries_before, settle=False)
     return session, report
 
 
-def shader_report(session, entries_before: int | None) -> dict[str, Any]:
+def shader_report(session, entries_before: int | None, settle: bool = True
+                  ) -> dict[str, Any]:
     """The ``shaders`` key of a preview's result: the programs the session
     compiled (how many, their compile and first-draw seconds, the slowest)
     and Mesa's disk cache - its state, and its entries before the session
     opened and now: the entries added are the cache's own count of what
-    was compiled from scratch (none when every program was a cache hit)."""
+    was compiled from scratch (none when every program was a cache hit).
+    ``settle``: when the session compiled, wait until Mesa has written it
+    all (a process exiting earlier loses what is queued)."""
     cache = shader_cache_status()
     after = shader_cache_entries(cache)
-    if after is not None and after != entries_before:  # compiled: let the cache write it all
+    if settle and after is not None and after != entries_before:
         after = shader_cache_entries(cache, settle=True)
     added = None if after is None or entries_before is None else after - entries_before
     return {**session.graph.log.summary(),
