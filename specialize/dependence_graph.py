@@ -35,7 +35,7 @@ from typing import Iterable
 
 from . import ir
 from .ir import (Assign, Break, Continue, Expr, For, If, Illuminance, LightValue, Param,
-                 Program, SetOutput, Stmt, VarRef, While)
+                 Program, SetOutput, Stmt, Variable, VarRef, While)
 
 DYNAMIC = -1
 OUTPUT = -2
@@ -75,6 +75,12 @@ class DependenceGraph:
         # Control statement id -> the join nodes that are the definitions
         # right after it (what a variable holds once the If or loop is done).
         self.joins_after: dict[int, list[int]] = {}
+        # Every variable by id: a join defines the variable itself, so the
+        # splitter can give a cached join a channel and a CacheRead.
+        self._variables: dict[int, Variable] = {}
+        for stmt in ir.walk_statements(program.body):
+            if isinstance(stmt, (Assign, For)):
+                self._variables[stmt.var.id] = stmt.var
         self._add(DYNAMIC, "dynamic", label="<dynamic>")
         self._add(OUTPUT, "outputs", label="<output>")
         final = self._block(program.body, {}, None, ())
@@ -93,6 +99,10 @@ class DependenceGraph:
 
     def _edge(self, node: int, depends_on: int) -> None:
         self.deps[node].add(depends_on)
+
+    def _defined_by(self, key):
+        """What a join of ``key`` defines: the Variable, or the output key."""
+        return self._variables.get(key, key) if isinstance(key, int) else key
 
     def _virtual_node(self, kind: str, label: str) -> int:
         return self._add(next(self._virtual), kind, label=label)
@@ -175,7 +185,7 @@ class DependenceGraph:
                 self._edge(join, d)
             for c in control:
                 self._edge(join, c)
-            self.var_of_def[join] = key
+            self.var_of_def[join] = self._defined_by(key)
             out[key] = frozenset({join})
         return out
 
@@ -189,7 +199,7 @@ class DependenceGraph:
             join = self._virtual_node("join", f"loop head of {_key_name(key)}")
             for d in defs.get(key, ()):
                 self._edge(join, d)
-            self.var_of_def[join] = key
+            self.var_of_def[join] = self._defined_by(key)
             head[key] = join
         inside = {**defs, **{k: frozenset({j}) for k, j in head.items()}}
         if isinstance(stmt, For):
@@ -218,7 +228,7 @@ class DependenceGraph:
                     self._edge(exit_join, d)
             for c in control:
                 self._edge(exit_join, c)
-            self.var_of_def[exit_join] = key
+            self.var_of_def[exit_join] = self._defined_by(key)
             after[key] = frozenset({exit_join})
         self.joins_after[stmt.id] = [next(iter(after[k])) for k in head]
         if isinstance(stmt, For):

@@ -104,6 +104,7 @@ class _Operators:
     def __rtruediv__(self, o): return call("div", o, self._operand())
     def __neg__(self): return call("neg", self._operand())
     def __pow__(self, o): return call("pow", self._operand(), o)
+    def __rpow__(self, o): return call("pow", o, self._operand())
     def __lt__(self, o): return call("lt", self._operand(), o)
     def __le__(self, o): return call("le", self._operand(), o)
     def __gt__(self, o): return call("gt", self._operand(), o)

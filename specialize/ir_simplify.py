@@ -113,7 +113,10 @@ def fold_expr(expr: Expr, memo: dict[int, Expr] | None = None) -> Expr:
         if not builtin.context and builtin.evaluate is not None and \
                 all(isinstance(a, Const) for a in args):
             values = [a.value for a in args]
-            out = _literal(builtin.evaluate(values, [a.type for a in args]), t)
+            # IEEE results, quietly: a guarded 0/0 folds to NaN that a select
+            # discards, as at run time.
+            with np.errstate(all="ignore"):
+                out = _literal(builtin.evaluate(values, [a.type for a in args]), t)
         elif expr.op == "mul" and any(_is_zero(a) for a in args) and t.kind == "float":
             out = _literal(np.zeros(t.width if t.width > 1 else ()), t)
         elif expr.op == "mul" and _is_one(args[1]) and args[0].type == t:

@@ -613,3 +613,23 @@ def test_an_editable_primvar_reader_fallback_is_forced_static_with_a_warning():
     assert "primvar 'rough'" in warning.message and "Rough.inputs:fallback" in warning.message
     assert not any(isinstance(n, ir.PrimvarRead) for n in sp.dynamic.walk_expressions())
     assert sp.parameters == {}  # the fallback reaches the GPU only through the cache
+
+
+def test_a_join_defines_its_variable_so_a_cached_join_can_be_read_back():
+    """Joins after an If and around a loop stand for the variable they merge
+    (the splitter gives a cached join a channel and reads it back into that
+    variable); a join that named only the variable's id crashed the split
+    of MaterialX flake noise with an editable coverage."""
+    b = ProgramBuilder("joins", "surface")
+    u = b.primvar("u", ir.FLOAT, 0.0)
+    x = b.var("x", 0.0)
+    with b.for_range("i", 0, 2):
+        with b.if_(u > 0.5):
+            b.set(x, x.ref() + u)
+    b.output("Ci", color(x.ref()))
+    graph = DependenceGraph(b.build())
+    joins = [n for n in graph.nodes.values() if n.kind == "join"]
+    assert joins
+    defined = [graph.var_of_def[n.id] for n in joins]
+    assert all(d is x for d in defined if not isinstance(d, tuple))
+    assert any(d is x for d in defined)
