@@ -219,8 +219,14 @@ def _material_hash(material: Material, globs: tuple[str, ...], root: str,
             else:
                 inputs.append(("static", shader_input))
         nodes.append((node.path, node.shader_id, tuple(inputs)))
-    return content_hash((material.path, material.material_id, material.surface,
-                         material.displacement, tuple(nodes)))
+    key = (material.path, material.material_id, material.surface, material.displacement,
+           tuple(nodes))
+    if any(node.shader_id.startswith("ND_") for node in material.nodes.values()):
+        # MaterialX nodes mean what the installed library's definitions say.
+        from lightspeed.specialize.materialx_library import library_version
+
+        key += (material.fallback_surface, "materialx", library_version())
+    return content_hash(key)
 
 
 def _is_file(shader_input: ShaderInput) -> bool:

@@ -125,6 +125,7 @@ class ShaderInput:
     connection: Connection | None = None
     param_path: str = ""
     authored: bool = True
+    color_space: str = ""  # the attribute's authored colorSpace metadata (MaterialX files)
 
 
 @dataclass(frozen=True)
@@ -138,8 +139,12 @@ class ShaderNode:
 class Material:
     """A UsdShade material network: shader nodes plus the surface terminal.
 
-    ``surface`` is the connection of the material's ``outputs:surface`` (the
+    ``surface`` is the connection of the material's ``outputs:mtlx:surface``
+    when it has one (a MaterialX network), else of ``outputs:surface`` (the
     universal render context); None when the material has no usable surface.
+    ``fallback_surface`` is the universal output of a material whose
+    ``surface`` is the MaterialX one: what renders if that network cannot be
+    lowered.
     """
 
     path: str
@@ -147,6 +152,7 @@ class Material:
     nodes: dict[str, ShaderNode]
     surface: Connection | None
     displacement: Connection | None = None
+    fallback_surface: Connection | None = None
 
 
 @dataclass(frozen=True)

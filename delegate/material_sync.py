@@ -18,6 +18,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade
 
 from lightspeed.bake.scene import Connection, Material, ShaderInput, ShaderNode, SkippedPrim
 from lightspeed.specialize.diagnostics import Diagnostics, InputError
+from lightspeed.specialize.materialx_frontend import definition_support
 from lightspeed.specialize.shader_registry import is_supported_shader
 from lightspeed.specialize.textures import probe_texture
 from lightspeed.specialize.usdshade_frontend import connection_cycle, connection_cycle_error
@@ -25,6 +26,7 @@ from lightspeed.specialize.usdshade_frontend import connection_cycle, connection
 from .input_checks import check_finite_value
 
 UNIVERSAL_RENDER_CONTEXT = UsdShade.Tokens.universalRenderContext  # ""
+MTLX_RENDER_CONTEXT = "mtlx"
 # UsdLux's texture input (rect and dome lights): its asset is a texture.
 LIGHT_TEXTURE_INPUT = ".inputs:texture:file"
 
@@ -159,11 +161,18 @@ class MaterialSync:
     def _build(self, material: UsdShade.Material, material_id: int) -> Material:
         path = str(material.GetPath())
         nodes: dict[str, ShaderNode] = {}
-        surface = self._terminal(material.ComputeSurfaceSource(UNIVERSAL_RENDER_CONTEXT), nodes)
+        # A MaterialX network (the ``mtlx`` render context) is preferred; the
+        # universal output stays as its fallback.
+        universal = self._terminal(material.ComputeSurfaceSource(UNIVERSAL_RENDER_CONTEXT), nodes)
+        mtlx = None
+        if material.GetSurfaceOutput(MTLX_RENDER_CONTEXT):
+            mtlx = self._terminal(material.ComputeSurfaceSource(MTLX_RENDER_CONTEXT), nodes)
+        surface = mtlx or universal
+        fallback = universal if mtlx is not None and universal != mtlx else None
         displacement = self._terminal(
             material.ComputeDisplacementSource(UNIVERSAL_RENDER_CONTEXT), nodes
         )
-        roots = [t.node for t in (surface, displacement) if t is not None]
+        roots = [t.node for t in (surface, fallback, displacement) if t is not None]
         cycle = connection_cycle(nodes, roots)
         if cycle is not None:
             raise connection_cycle_error(path, cycle)
@@ -179,7 +188,7 @@ class MaterialSync:
             self.diagnostics.warn(
                 "material",
                 path,
-                f"material has no universal-render-context surface{extra}; "
+                f"material has no universal-render-context or mtlx surface{extra}; "
                 "meshes bound to it use the displayColor fallback",
             )
         return Material(
@@ -188,6 +197,7 @@ class MaterialSync:
             nodes=nodes,
             surface=surface,
             displacement=displacement,
+            fallback_surface=fallback,
         )
 
     def _terminal(self, source, nodes: dict[str, ShaderNode]) -> Connection | None:
@@ -221,7 +231,10 @@ class MaterialSync:
         shader_id = shader.GetShaderId() or ""
         path = str(shader.GetPath())
         if not is_supported_shader(shader_id) and path not in self.skipped:
-            if shader_id:
+            if shader_id.startswith("ND_"):
+                why = definition_support(shader_id)
+                reason = f"MaterialX node {shader_id!r} is not supported ({why}); the renderer falls back"
+            elif shader_id:
                 reason = f"unsupported shader id {shader_id!r}; the renderer falls back"
             else:
                 source = shader.GetImplementationSource()
@@ -271,7 +284,9 @@ class MaterialSync:
                 )
             producer_path = str(producer.GetPath())
             value = plain_value(producer.Get(time), producer_path, self.diagnostics)
-            if shader_id == "UsdUVTexture" and name == "file" and isinstance(value, str):
+            reads_texture = (shader_id == "UsdUVTexture" and name == "file") or (
+                shader_id.startswith("ND_") and type_name == "asset")
+            if reads_texture and isinstance(value, str):
                 value = checked_texture(value, producer_path, self.diagnostics,
                                         reader=str(attr.GetPath()))
             # The attribute that holds the value is the one to fix (a
@@ -282,6 +297,7 @@ class MaterialSync:
                 type_name=type_name,
                 value=value,
                 param_path=producer_path,
+                color_space=str(producer.GetColorSpace()) if producer.HasColorSpace() else "",
             )
         # Connected to an interface input that holds no value: the shader's
         # default applies, but the interface input is still the knob to edit.

@@ -34,6 +34,8 @@ from pxr import Sdf, Usd, UsdGeom, UsdSkel
 
 from lightspeed.bake.scene import Material, Mesh, Primvar, RenderSettings, Scene, SkippedPrim
 from lightspeed.specialize.diagnostics import Diagnostics, InputError
+from lightspeed.specialize.materialx_frontend import (OBJECT_POSITION_PRIMVAR,
+                                                      WORLD_POSITION_PRIMVAR)
 
 from . import implicit_gprims
 from .camera_sync import select_camera, shutter_interval, sync_camera, sync_render_settings
@@ -52,6 +54,7 @@ from .primvar_sync import (
     vec3_rows,
     world_normals,
 )
+from .mtlx_documents import substitute_mtlx_documents
 from .stage_loading import check_composition, open_stage, stage_name
 
 
@@ -79,6 +82,9 @@ def sync_stage(
     diagnostics = diagnostics if diagnostics is not None else Diagnostics()
     first_warning = len(diagnostics.warnings)
     if isinstance(stage, Usd.Stage):
+        # A host's stage: a .mtlx arc its USD build could not read is
+        # translated through its session layer, as open_stage does.
+        substitute_mtlx_documents(stage, diagnostics)
         check_composition(stage, diagnostics)
     else:
         stage = open_stage(stage, diagnostics)
@@ -606,6 +612,8 @@ class _SceneBuilder:
         if normals is None and local.subdivision_scheme != "none":
             normals = smooth_vertex_normals(world, topo)
         points = read_only(world)
+        if any(_reads_materialx(part.material) for part in parts):
+            primvars = {**primvars, **_materialx_geometry(local, world, topo)}
         for part in parts:
             self._emit(local, part, points, topo, normals, primvars, instance_of, link_path)
 
@@ -884,3 +892,27 @@ def _rewound(primvar: Primvar) -> Primvar:
 
 def _masked(primvar: Primvar, mask: np.ndarray) -> Primvar:
     return replace(primvar, corner_index=read_only(primvar.corner_index[mask]))
+
+
+def _reads_materialx(material: Material | None) -> bool:
+    return material is not None and any(
+        node.shader_id.startswith("ND_") for node in material.nodes.values())
+
+
+def _materialx_geometry(local: _LocalGprim, world: np.ndarray,
+                        topo: Triangulation) -> dict[str, Primvar]:
+    """The geometric properties MaterialX nodes read that a shading point does
+    not carry (`materialx_frontend.GEOMETRY_PRIMVARS`): world- and
+    object-space position, per point, interpolated like any vertex primvar.
+    Object-space normals are not supplied: the front-end reads world-space
+    normals for them (exact for unrotated, unscaled objects)."""
+    def per_point(name: str, values: np.ndarray) -> Primvar:
+        values = np.asarray(values, np.float32)
+        values = values[0] if values.ndim == 3 and values.shape[0] == 1 else values
+        return Primvar(name, "vertex", "point3f", read_only(values), topo.triangles)
+
+    found = {
+        WORLD_POSITION_PRIMVAR: per_point(WORLD_POSITION_PRIMVAR, world),
+        OBJECT_POSITION_PRIMVAR: per_point(OBJECT_POSITION_PRIMVAR, local.points),
+    }
+    return found

@@ -17,4 +17,12 @@ SUPPORTED_SHADER_IDS = frozenset(
 
 
 def is_supported_shader(shader_id: str) -> bool:
-    return shader_id in SUPPORTED_SHADER_IDS
+    """A UsdShade id we lower: the UsdPreviewSurface family, or a MaterialX
+    node definition (``ND_*``) that the MaterialX front-end can lower."""
+    if shader_id in SUPPORTED_SHADER_IDS:
+        return True
+    if shader_id.startswith("ND_"):
+        from .materialx_frontend import definition_support
+
+        return definition_support(shader_id) is None
+    return False

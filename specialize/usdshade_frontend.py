@@ -65,6 +65,25 @@ def lower_material(material: Any, diagnostics: Diagnostics | None = None) -> Mat
     diagnostics = diagnostics if diagnostics is not None else Diagnostics()
     surface_conn = getattr(material, "surface", None)
     node = material.nodes.get(surface_conn.node) if surface_conn is not None else None
+    if node is not None and node.shader_id.startswith("ND_"):
+        # A MaterialX network (front-end 2); when it cannot be lowered the
+        # universal-context output, if the material has one, is the fallback.
+        from .materialx_frontend import lower_materialx_material
+
+        programs = lower_materialx_material(material, surface_conn, diagnostics)
+        if programs is not None:
+            return programs
+        fallback = getattr(material, "fallback_surface", None)
+        node = material.nodes.get(fallback.node) if fallback is not None else None
+        if node is not None and node.shader_id == "UsdPreviewSurface":
+            diagnostics.warn("unsupported-material", material.path,
+                             f"material {material.path} renders with its universal "
+                             f"UsdPreviewSurface output {node.path} instead")
+        else:
+            diagnostics.warn("unsupported-material", material.path,
+                             f"material {material.path} renders with the default grey "
+                             "displayColor fallback")
+            return fallback_material_programs()
     if node is None or node.shader_id != "UsdPreviewSurface":
         where = material.path if node is None else node.path
         what = "no surface output" if node is None else f"surface shader id {node.shader_id!r}"

@@ -1069,7 +1069,7 @@ def test_unsupported_shader_is_skipped_but_its_material_is_kept():
     stage = new_stage()
     material = UsdShade.Material.Define(stage, "/Looks/X")
     shader = UsdShade.Shader.Define(stage, "/Looks/X/Std")
-    shader.CreateIdAttr("ND_standard_surface_surfaceshader")
+    shader.CreateIdAttr("arnold:standard_surface")
     material.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "out")
     bind(define_quad(stage).GetPrim(), material)
     scene = sync(stage)
@@ -1077,6 +1077,18 @@ def test_unsupported_shader_is_skipped_but_its_material_is_kept():
     assert (skipped.path, skipped.type_name) == ("/Looks/X/Std", "Shader")
     assert "unsupported shader id" in skipped.reason
     assert scene.mesh_by_path("/World/Quad").material_path == "/Looks/X"
+
+
+def test_a_materialx_node_we_cannot_lower_is_skipped_with_the_reason():
+    stage = new_stage()
+    material = UsdShade.Material.Define(stage, "/Looks/Hair")
+    shader = UsdShade.Shader.Define(stage, "/Looks/Hair/Bsdf")
+    shader.CreateIdAttr("ND_chiang_hair_bsdf")
+    material.CreateSurfaceOutput("mtlx").ConnectToSource(shader.ConnectableAPI(), "out")
+    bind(define_quad(stage).GetPrim(), material)
+    [skipped] = sync(stage).skipped
+    assert skipped.path == "/Looks/Hair/Bsdf"
+    assert "ND_chiang_hair_bsdf" in skipped.reason and "hair" in skipped.reason
 
 
 def test_material_bind_subsets_split_the_mesh_by_material():
