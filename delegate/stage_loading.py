@@ -10,11 +10,17 @@ preview, so this module turns those records into decisions:
   a whole department's opinions (shading, lighting, animation);
 * a **reference or payload** whose file is missing or corrupt is an error
   too: the asset it brings in would silently vanish from the bake;
+* a reference or payload to a ``.mtlx`` document, which usd-core cannot
+  read (it has no usdMtlx plugin), is replaced through the session layer by
+  the document's translation into UsdShade prims before the checks
+  (`mtlx_documents`); each replacement is a ``materialx-document`` warning
+  naming the prim and the document, and a document that is missing or does
+  not parse is an error naming it;
 * a reference to a file that exists but has no file-format plugin in this
-  USD build (e.g. ``.mtlx`` without the MaterialX plugin), an unresolved prim
-  path inside an existing file, and every other composition problem (arc
-  cycles, permissions, inconsistent types...) are warnings naming the prim:
-  USD composes the rest of the stage and so does the preview.
+  USD build, an unresolved prim path inside an existing file, and every
+  other composition problem (arc cycles, permissions, inconsistent types...)
+  are warnings naming the prim: USD composes the rest of the stage and so
+  does the preview.
 """
 
 from __future__ import annotations
@@ -26,6 +32,8 @@ from pxr import Pcp, Tf, Usd
 
 from lightspeed.specialize.diagnostics import Diagnostics, InputError
 
+from .mtlx_documents import is_substituted, report_substitutions, substitute_mtlx_documents
+
 _ASSET = re.compile(r"@([^@]+)@")
 
 
@@ -35,6 +43,8 @@ def open_stage(path: str | os.PathLike[str], diagnostics: Diagnostics | None = N
     Raises `InputError` naming the file when it is missing, is not a file, or
     cannot be parsed, and for the composition errors listed in the module
     docstring; other composition problems become warnings in ``diagnostics``.
+    ``.mtlx`` documents the stage references are composed from their
+    translation (`substitute_mtlx_documents`), authored on the session layer.
     """
     name = os.fspath(path)
     if "://" not in name:  # plain files; leave resolver URIs to Ar
@@ -50,7 +60,9 @@ def open_stage(path: str | os.PathLike[str], diagnostics: Diagnostics | None = N
         raise InputError(f"cannot read layer: {_tf_reason(error)}", where=name) from None
     if stage is None:
         raise InputError("cannot read layer", where=name)
-    check_composition(stage, diagnostics if diagnostics is not None else Diagnostics())
+    diagnostics = diagnostics if diagnostics is not None else Diagnostics()
+    substitute_mtlx_documents(stage, diagnostics)
+    check_composition(stage, diagnostics)
     return stage
 
 
@@ -61,7 +73,9 @@ def stage_name(stage: Usd.Stage) -> str:
 
 
 def check_composition(stage: Usd.Stage, diagnostics: Diagnostics) -> None:
-    """Raise or warn for the stage's composition errors (module docstring)."""
+    """Raise or warn for the stage's composition errors (module docstring),
+    and name each ``.mtlx`` document composed from its translation."""
+    report_substitutions(stage, diagnostics)
     for error in stage.GetCompositionErrors():
         message = str(error).strip()
         site = _site_path(error)
@@ -75,6 +89,8 @@ def check_composition(stage: Usd.Stage, diagnostics: Diagnostics) -> None:
             )
         if error_type == Pcp.ErrorType_InvalidAssetPath:
             asset = _first_asset(message)
+            if asset and is_substituted(stage, site, asset):
+                continue  # composed from the document's translation instead
             if asset and not _exists(asset):
                 raise InputError(f"asset does not exist ({message})", where=asset)
             if "Cannot determine file format" not in message:
