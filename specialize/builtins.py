@@ -502,6 +502,288 @@ _register("sample_2d", _fixed(FLOAT2), lambda v, t: _sample_2d(*v),
 _register("blackbody", _fixed(COLOR), lambda v, t: _blackbody(v[0]),
           doc="UsdLux blackbody colour (UsdLuxBlackbodyTemperatureAsRgb)")
 
+
+# --------------------------------------------------------------------------
+# MaterialX noise primitives (libraries/stdlib/genglsl/lib/mx_noise.glsl).
+#
+# MaterialX defines its Perlin, cell and Worley noise - OSL's, ported to GLSL -
+# on Bob Jenkins' lookup3 hash of 32-bit unsigned lattice coordinates.  numpy's
+# uint32 arithmetic wraps like GLSL's `uint`, so the hash is bit-exact, and
+# every float step below is written in the order MaterialX's GLSL writes it
+# (the GPU half in glsl_library.py keeps that order with `precise`): Perlin
+# and cell noise equal MaterialX's GLSL as llvmpipe runs it to the bit, Worley
+# distances to a few ulp (the driver folds MaterialX's unmarked constant
+# additions once it unrolls the neighbour loop).  The MaterialX noise *nodes*
+# (`materialx_pattern_nodes.py`) are built from these per-point primitives;
+# fractal noise is an IR loop over `mx_perlin_noise`.
+# --------------------------------------------------------------------------
+
+_U32 = np.uint32
+_MX_F = np.float32
+
+
+def _mx_seed(words: int) -> np.uint32:
+    """lookup3's initial state for a key of ``words`` 32-bit words."""
+    return _U32((0xDEADBEEF + (words << 2) + 13) & 0xFFFFFFFF)
+
+
+def _mx_rotl(x, k: int):
+    return (x << _U32(k)) | (x >> _U32(32 - k))
+
+
+def _mx_bjmix(a, b, c):
+    """lookup3's mix() of three uint32 words (returns the new words): six
+    rounds of ``x -= y; x ^= rotl(y, k); y += z`` over (a, c, b), (b, a, c),
+    (c, b, a), twice."""
+    w = [a, b, c]
+    for (x, y, z), k in zip(((0, 2, 1), (1, 0, 2), (2, 1, 0)) * 2, (4, 6, 8, 16, 19, 4)):
+        w[x] = (w[x] - w[y]) ^ _mx_rotl(w[y], k)
+        w[y] = w[y] + w[z]
+    return w[0], w[1], w[2]
+
+
+def _mx_bjfinal(a, b, c):
+    """lookup3's final() of three uint32 words, the hash: seven rounds of
+    ``x ^= y; x -= rotl(y, k)`` over (c, b), (a, c), (b, a), ..."""
+    w = [a, b, c]
+    for (x, y), k in zip(((2, 1), (0, 2), (1, 0)) * 3, (14, 11, 25, 16, 4, 14, 24)):
+        w[x] = (w[x] ^ w[y]) - _mx_rotl(w[y], k)
+    return w[2]
+
+
+def _mx_hash(*words):
+    """mx_hash_int over 1 to 4 lattice coordinates (uint32 arrays)."""
+    seed = _mx_seed(len(words))
+    if len(words) == 1:
+        return _mx_bjfinal(seed + words[0], seed, seed)
+    if len(words) == 2:
+        return _mx_bjfinal(seed + words[0], seed + words[1], seed)
+    a, b, c = seed + words[0], seed + words[1], seed + words[2]
+    if len(words) == 3:
+        return _mx_bjfinal(a, b, c)
+    a, b, c = _mx_bjmix(a, b, c)
+    return _mx_bjfinal(a + words[3], b, c)
+
+
+def _mx_lattice(x):
+    """mx_floor: int(floor(x)) as the uint32 bits GLSL's uint(int) keeps."""
+    return np.floor(x).astype(np.int64).astype(np.uint32)
+
+
+def _mx_floorfrac(x):
+    """(lattice index as uint32, x - floor(x)) - mx_floorfrac."""
+    whole = np.floor(x)
+    return whole.astype(np.int64).astype(np.uint32), (x - whole).astype(_MX_F)
+
+
+def _mx_to_01(bits):
+    """mx_bits_to_01: float(bits) / float(0xffffffffu); the divisor rounds to
+    2^32 in float32, so the result lies in [0, 1] (1 for the top 128 codes)."""
+    return np.asarray(bits).astype(_MX_F) / _MX_F(4294967296.0)
+
+
+def _mx_fade(t):
+    return t * t * t * (t * (t * _MX_F(6.0) - _MX_F(15.0)) + _MX_F(10.0))
+
+
+def _mx_gradient2(h, x, y):
+    h = h & _U32(7)
+    low = h < _U32(4)
+    u = np.where(low, x, y)
+    v = _MX_F(2.0) * np.where(low, y, x)
+    return (np.where((h & _U32(1)) != 0, -u, u) + np.where((h & _U32(2)) != 0, -v, v))
+
+
+def _mx_gradient3(h, x, y, z):
+    h = h & _U32(15)
+    u = np.where(h < _U32(8), x, y)
+    v = np.where(h < _U32(4), y, np.where((h == _U32(12)) | (h == _U32(14)), x, z))
+    return (np.where((h & _U32(1)) != 0, -u, u) + np.where((h & _U32(2)) != 0, -v, v))
+
+
+def _mx_bytes(h):
+    """mx_hash_vec3: the low three bytes of one hash, one per channel."""
+    return (h & _U32(0xFF), (h >> _U32(8)) & _U32(0xFF), (h >> _U32(16)) & _U32(0xFF))
+
+
+def _mx_perlin(p, channels: int):
+    """mx_perlin_noise_float (channels 1) / mx_perlin_noise_vec3 (3) of a
+    float2 or float3 position: gradients at the cell corners, quintic fade,
+    bilinear/trilinear blend, then the 0.6616 (2-D) / 0.9820 (3-D) scale."""
+    p = np.asarray(p, _MX_F)
+    dims = p.shape[-1]
+    lattice, frac = zip(*(_mx_floorfrac(p[..., i]) for i in range(dims)))
+    fade = [_mx_fade(f) for f in frac]
+    one = _U32(1)
+
+    def corner(offsets):
+        words = [lattice[i] + (one if o else _U32(0)) for i, o in enumerate(offsets)]
+        coords = [frac[i] - _MX_F(1.0) if o else frac[i] for i, o in enumerate(offsets)]
+        h = _mx_hash(*words)
+        grad = _mx_gradient2 if dims == 2 else _mx_gradient3
+        if channels == 1:
+            return grad(h, *coords)
+        return np.stack([grad(part, *coords) for part in _mx_bytes(h)], axis=-1)
+
+    def lift(w):  # a per-point weight against a (..., 3) corner value
+        return w if channels == 1 else w[..., None]
+
+    if dims == 2:
+        s, t = lift(fade[0]), lift(fade[1])
+        s1 = _MX_F(1.0) - s
+        v0, v1, v2, v3 = (corner(o) for o in ((0, 0), (1, 0), (0, 1), (1, 1)))
+        result = (_MX_F(1.0) - t) * (v0 * s1 + v1 * s) + t * (v2 * s1 + v3 * s)
+        return (_MX_F(0.6616) * result).astype(_MX_F)
+    if dims != 3:
+        raise ValueError("MaterialX Perlin noise is defined over 2 or 3 dimensions")
+    s, t, r = lift(fade[0]), lift(fade[1]), lift(fade[2])
+    s1, t1, r1 = _MX_F(1.0) - s, _MX_F(1.0) - t, _MX_F(1.0) - r
+    v = [corner((i & 1, (i >> 1) & 1, (i >> 2) & 1)) for i in range(8)]
+    result = (r1 * (t1 * (v[0] * s1 + v[1] * s) + t * (v[2] * s1 + v[3] * s))
+              + r * (t1 * (v[4] * s1 + v[5] * s) + t * (v[6] * s1 + v[7] * s)))
+    return (_MX_F(0.9820) * result).astype(_MX_F)
+
+
+def _mx_cell_lattice(p, width: int):
+    p = np.asarray(p, _MX_F)
+    if width == 1:
+        return [_mx_lattice(p)]
+    return [_mx_lattice(p[..., i]) for i in range(width)]
+
+
+def _mx_cell_from_lattice(words, channels: int):
+    """mx_cell_noise_float / mx_cell_noise_vec3 of a lattice cell."""
+    if channels == 1:
+        return _mx_to_01(_mx_hash(*words))
+    n = len(words)
+    if n <= 2:  # the channel index is one more key word
+        parts = [_mx_hash(*words, _U32(k)) for k in range(3)]
+    elif n == 3:
+        seed = _mx_seed(4)
+        a, b, c = _mx_bjmix(seed + words[0], seed + words[1], seed + words[2])
+        parts = [_mx_bjfinal(a + _U32(k), b, c) for k in range(3)]
+    else:
+        seed = _mx_seed(5)
+        a, b, c = _mx_bjmix(seed + words[0], seed + words[1], seed + words[2])
+        a = a + words[3]
+        parts = [_mx_bjfinal(a, b + _U32(k), c) for k in range(3)]
+    return np.stack([_mx_to_01(h) for h in np.broadcast_arrays(*parts)], axis=-1)
+
+
+def _mx_cell(p, width: int, channels: int):
+    """Cell noise of a ``width``-component position: one hash per unit
+    lattice cell, in [0, 1]."""
+    return _mx_cell_from_lattice(_mx_cell_lattice(p, width), channels)
+
+
+def _mx_worley(p, jitter, style, metric, channels: int):
+    """mx_worley_noise_float/vec2/vec3 over a float2 or float3 position: the
+    1 to 3 smallest distances to the jittered feature points of the 3^d
+    neighbouring cells (visited x-major, as the GLSL loops), square-rooted for
+    metric 0 (Euclidean; 1 keeps the squares, 2 is Manhattan, 3 Chebyshev);
+    style 1 ("solid") is the cell noise of the nearest point instead."""
+    p = np.asarray(p, _MX_F)
+    dims = p.shape[-1]
+    if dims not in (2, 3):
+        raise ValueError("MaterialX Worley noise is defined over 2 or 3 dimensions")
+    jitter = np.asarray(jitter, _MX_F)[..., None]
+    metric = np.asarray(metric)
+    split = [_mx_floorfrac(p[..., i]) for i in range(dims)]
+    base = [s[0].astype(np.int32).astype(np.int64) for s in split]  # GLSL's int X
+    local = np.stack([s[1] for s in split], axis=-1)
+    batch = np.broadcast_shapes(local.shape[:-1], jitter.shape[:-1], metric.shape)
+    best = [np.full(batch, 1e6, _MX_F) for _ in range(channels)]
+    nearest = np.zeros(batch + (dims,), _MX_F)
+    offsets = [(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1)] if dims == 2 else \
+        [(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)]
+    for offset in offsets:
+        # The cell's feature point: cell noise of the (float) cell index,
+        # moved towards the cell centre by (1 - jitter).
+        cell = [(base[i] + offset[i]).astype(np.int32).astype(_MX_F) for i in range(dims)]
+        rand = _mx_cell_from_lattice([_mx_lattice(c) for c in cell], 3)[..., :dims]
+        off = (rand - _MX_F(0.5)) * jitter + _MX_F(0.5)
+        diff = (np.asarray(offset, _MX_F) + off) - local
+        ad = np.abs(diff)
+        manhattan = ad[..., 0] + ad[..., 1]
+        chebyshev = np.maximum(ad[..., 0], ad[..., 1])
+        squared = diff[..., 0] * diff[..., 0] + diff[..., 1] * diff[..., 1]
+        if dims == 3:
+            manhattan = manhattan + ad[..., 2]
+            chebyshev = np.maximum(chebyshev, ad[..., 2])
+            squared = squared + diff[..., 2] * diff[..., 2]
+        dist = np.where(metric == 2, manhattan, np.where(metric == 3, chebyshev, squared))
+        closer = dist < best[0]
+        nearest = np.where(closer[..., None], diff, nearest)
+        # Insert into the sorted list of the `channels` smallest distances
+        # (the GLSL's if / else-if chain): entries after the insertion shift.
+        placed = closer
+        new = [np.where(closer, dist, best[0])]
+        for k in range(1, channels):
+            here = ~placed & (dist < best[k])
+            new.append(np.where(placed, best[k - 1], np.where(here, dist, best[k])))
+            placed = placed | here
+        best = new
+    distances = np.stack(best, axis=-1) if channels > 1 else best[0]
+    distances = np.where((metric == 0)[..., None] if channels > 1 else metric == 0,
+                         np.sqrt(distances), distances)
+    solid = _mx_cell(nearest + p, dims, 1 if channels == 1 else 3)
+    if channels == 2:
+        solid = solid[..., :2]
+    style = np.asarray(style)
+    pick = (style == 1)[..., None] if channels > 1 else style == 1
+    return np.where(pick, solid, distances).astype(_MX_F)
+
+
+def _mx_noise_type(widths: tuple[int, ...], result: IRType, name: str):
+    def rule(args: Sequence[Expr]) -> IRType:
+        t = args[0].type
+        if not t.is_numeric or t.width not in widths:
+            raise TypeError(f"{name} of a {t} (expects width {' or '.join(map(str, widths))})")
+        return result
+    return rule
+
+
+def _mx_errstate(fn):
+    """``fn(values, types)`` with uint32 wrap-around (the point of the hash)
+    and out-of-range float-to-int casts (GLSL leaves them undefined) quiet."""
+    def evaluate(v, t):
+        with np.errstate(over="ignore", invalid="ignore"):
+            return fn(v, t)
+    return evaluate
+
+
+def _d_cell(channels: int):
+    """Cell noise is constant over each lattice cell: its derivative is 0."""
+    def derivative(v, d, t):
+        p = np.shape(v[0])
+        batch = p if t[0].width == 1 else p[:-1]
+        return np.zeros(batch + ((channels,) if channels > 1 else ()), np.float32)
+    return derivative
+
+
+_register("mx_perlin_noise", _mx_noise_type((2, 3), FLOAT, "mx_perlin_noise"),
+          _mx_errstate(lambda v, t: _mx_perlin(v[0], 1)),
+          doc="mx_perlin_noise(p2|p3) -> float: MaterialX's Perlin noise (mx_noise.glsl)")
+_register("mx_perlin_noise3", _mx_noise_type((2, 3), FLOAT3, "mx_perlin_noise3"),
+          _mx_errstate(lambda v, t: _mx_perlin(v[0], 3)),
+          doc="mx_perlin_noise3(p2|p3) -> float3: MaterialX's Perlin noise, 3 channels")
+_register("mx_cell_noise", _mx_noise_type((1, 2, 3, 4), FLOAT, "mx_cell_noise"),
+          _mx_errstate(lambda v, t: _mx_cell(v[0], t[0].width, 1)), _d_cell(1),
+          doc="mx_cell_noise(p1..p4) -> float in [0, 1]: one hash per lattice cell")
+_register("mx_cell_noise3", _mx_noise_type((1, 2, 3, 4), FLOAT3, "mx_cell_noise3"),
+          _mx_errstate(lambda v, t: _mx_cell(v[0], t[0].width, 3)), _d_cell(3),
+          doc="mx_cell_noise3(p1..p4) -> float3 in [0, 1]: three hashes per cell")
+def _mx_worley_builtin(channels: int):
+    return _mx_errstate(lambda v, t: _mx_worley(v[0], v[1], v[2], v[3], channels))
+
+
+for _width, _wtype in ((1, FLOAT), (2, FLOAT2), (3, FLOAT3)):
+    _name = "mx_worley_noise" + ("" if _width == 1 else str(_width))
+    _register(_name, _mx_noise_type((2, 3), _wtype, _name), _mx_worley_builtin(_width),
+              doc=f"{_name}(p2|p3, jitter, style, metric) -> the {_width} nearest feature "
+                  "distances (style 0) or the nearest cell's cell noise (style 1)")
+
+
 # Built-ins the renderer implements (the interpreter routes them to the
 # shading context).  Arguments that must be compile-time constants: strings.
 _register("texture", _fixed(FLOAT4), context=True,

@@ -1259,6 +1259,22 @@ def _blackbody(sb, em, node) -> str:
     return f"ls_blackbody({_scalar(em, node.args[0], 'float')})"
 
 
+def _mx_noise(function: str, snippet: str, widths: tuple[int, ...]):
+    """A MaterialX noise built-in: ``function(p[, jitter, style, metric])``
+    of glsl_library's ``snippet`` (overloaded on the position's width)."""
+    def emit(sb, em, node) -> str:
+        p = node.args[0]
+        if p.type.width not in widths:
+            raise em.error(f"{node.op} of a {p.type}")
+        sb.helpers.add(snippet)
+        args = [_vec(em, p, p.type.width)]
+        if len(node.args) == 4:  # Worley: jitter, style, metric
+            args += [_scalar(em, node.args[1], "float"), _scalar(em, node.args[2], "int"),
+                     _scalar(em, node.args[3], "int")]
+        return f"{function}({', '.join(args)})"
+    return emit
+
+
 _OPS = {
     "add": _arith("+"), "sub": _arith("-"), "mul": _arith("*"), "div": _arith("/"),
     "neg": lambda sb, em, node: f"(-{em.code(node.args[0])})",
@@ -1284,6 +1300,13 @@ _OPS = {
     "transform_normal": _transform_normal, "matrix_inverse": _matrix_inverse,
     "hash": _hash, "sample_2d": _sample_2d, "blackbody": _blackbody,
     "finite_or_zero": _finite_or_zero,
+    "mx_perlin_noise": _mx_noise("ls_mx_perlin", "mx_perlin", (2, 3)),
+    "mx_perlin_noise3": _mx_noise("ls_mx_perlin3", "mx_perlin", (2, 3)),
+    "mx_cell_noise": _mx_noise("ls_mx_cell_noise", "mx_cell", (1, 2, 3, 4)),
+    "mx_cell_noise3": _mx_noise("ls_mx_cell_noise3", "mx_cell", (1, 2, 3, 4)),
+    "mx_worley_noise": _mx_noise("ls_mx_worley", "mx_worley", (2, 3)),
+    "mx_worley_noise2": _mx_noise("ls_mx_worley2", "mx_worley", (2, 3)),
+    "mx_worley_noise3": _mx_noise("ls_mx_worley3", "mx_worley", (2, 3)),
 }
 
 SUPPORTED_BUILTINS = frozenset(_OPS) | {"shadow", "shadow_dir", "ies", "environment",

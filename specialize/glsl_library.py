@@ -13,7 +13,9 @@ built-in differs from numpy's definition it is not used:
   used instead;
 * ``dot`` is spelled out as the left-to-right sum numpy computes (llvmpipe's
   built-in reorders it), which keeps products and sums bit-identical;
-* hashing and stratified sampling are integer code and bit-exact.
+* hashing and stratified sampling are integer code and bit-exact, and so
+  is the lookup3 hash under MaterialX's noises (``mx_*`` snippets), whose
+  float steps are marked ``precise`` so the driver keeps numpy's order.
 
 Snippets are emitted on demand: `library_source` returns the snippets a shader
 uses, with their dependencies, in dependency order.
@@ -432,6 +434,223 @@ vec4 ls_env_uniform_sample(vec2 u) {
     return vec4(r * cos(phi), r * sin(phi), z, 0.07957747154594767);
 }"""
 
+
+# MaterialX's noise library (builtins._mx_*): lookup3 on uint is bit-exact;
+# the float steps are in builtins.py's order, and `precise` keeps the driver
+# from re-associating them (Mesa folds `(t + 0.5) + 1.0` into `t + 1.5` once a
+# loop is unrolled, which moves Worley distances by a few ulp).
+_MX_HASH = """// builtins._mx_hash: Bob Jenkins' lookup3 (mix / final) on uint words.
+uint ls_mx_rotl(uint x, uint k) { return (x << k) | (x >> (32u - k)); }
+void ls_mx_bjmix(inout uint a, inout uint b, inout uint c) {
+    a -= c; a ^= ls_mx_rotl(c, 4u); c += b;
+    b -= a; b ^= ls_mx_rotl(a, 6u); a += c;
+    c -= b; c ^= ls_mx_rotl(b, 8u); b += a;
+    a -= c; a ^= ls_mx_rotl(c, 16u); c += b;
+    b -= a; b ^= ls_mx_rotl(a, 19u); a += c;
+    c -= b; c ^= ls_mx_rotl(b, 4u); b += a;
+}
+uint ls_mx_bjfinal(uint a, uint b, uint c) {
+    c ^= b; c -= ls_mx_rotl(b, 14u);
+    a ^= c; a -= ls_mx_rotl(c, 11u);
+    b ^= a; b -= ls_mx_rotl(a, 25u);
+    c ^= b; c -= ls_mx_rotl(b, 16u);
+    a ^= c; a -= ls_mx_rotl(c, 4u);
+    b ^= a; b -= ls_mx_rotl(a, 14u);
+    c ^= b; c -= ls_mx_rotl(b, 24u);
+    return c;
+}
+// The initial state of a key of n words: 0xdeadbeef + 4 n + 13.
+uint ls_mx_seed(uint n) { return 0xdeadbeefu + (n << 2u) + 13u; }
+uint ls_mx_hash(uint x) { uint s = ls_mx_seed(1u); return ls_mx_bjfinal(s + x, s, s); }
+uint ls_mx_hash(uint x, uint y) { uint s = ls_mx_seed(2u); return ls_mx_bjfinal(s + x, s + y, s); }
+uint ls_mx_hash(uint x, uint y, uint z) {
+    uint s = ls_mx_seed(3u);
+    return ls_mx_bjfinal(s + x, s + y, s + z);
+}
+uint ls_mx_hash(uint x, uint y, uint z, uint w) {
+    uint s = ls_mx_seed(4u);
+    uint a = s + x, b = s + y, c = s + z;
+    ls_mx_bjmix(a, b, c);
+    return ls_mx_bjfinal(a + w, b, c);
+}
+// int(floor(x)) as the bits uint() of it keeps; a hash as a float in [0, 1].
+uint ls_mx_cell(float x) { return uint(int(floor(x))); }
+float ls_mx_to01(uint bits) { return float(bits) / 4294967296.0; }"""
+
+_MX_PERLIN = """// builtins._mx_perlin: gradient noise on the unit lattice, quintic fade.
+float ls_mx_fade(float t) {
+    precise float f = t * t * t * (t * (t * 6.0 - 15.0) + 10.0);
+    return f;
+}
+float ls_mx_grad(uint h, float x, float y) {
+    h &= 7u;
+    float u = h < 4u ? x : y;
+    float v = 2.0 * (h < 4u ? y : x);
+    return ((h & 1u) != 0u ? -u : u) + ((h & 2u) != 0u ? -v : v);
+}
+float ls_mx_grad(uint h, float x, float y, float z) {
+    h &= 15u;
+    float u = h < 8u ? x : y;
+    float v = h < 4u ? y : (h == 12u || h == 14u ? x : z);
+    return ((h & 1u) != 0u ? -u : u) + ((h & 2u) != 0u ? -v : v);
+}
+vec3 ls_mx_grad3(uint h, float x, float y) {
+    return vec3(ls_mx_grad(h & 255u, x, y), ls_mx_grad((h >> 8u) & 255u, x, y),
+                ls_mx_grad((h >> 16u) & 255u, x, y));
+}
+vec3 ls_mx_grad3(uint h, float x, float y, float z) {
+    return vec3(ls_mx_grad(h & 255u, x, y, z), ls_mx_grad((h >> 8u) & 255u, x, y, z),
+                ls_mx_grad((h >> 16u) & 255u, x, y, z));
+}
+// The corner hashes of a cell: index + (i, j[, k]) with i, j, k in {0, 1}.
+#define LS_MX_PERLIN2(T, GRAD, SCALE) \\
+    uint X = ls_mx_cell(p.x), Y = ls_mx_cell(p.y); \\
+    float fx = p.x - floor(p.x), fy = p.y - floor(p.y); \\
+    float s = ls_mx_fade(fx), t = ls_mx_fade(fy); \\
+    precise float s1 = 1.0 - s; \\
+    precise T r = (1.0 - t) * (GRAD(ls_mx_hash(X, Y), fx, fy) * s1 \\
+                             + GRAD(ls_mx_hash(X + 1u, Y), fx - 1.0, fy) * s) \\
+                + t * (GRAD(ls_mx_hash(X, Y + 1u), fx, fy - 1.0) * s1 \\
+                       + GRAD(ls_mx_hash(X + 1u, Y + 1u), fx - 1.0, fy - 1.0) * s); \\
+    precise T scaled = SCALE * r; \\
+    return scaled;
+#define LS_MX_PERLIN3(T, GRAD, SCALE) \\
+    uint X = ls_mx_cell(p.x), Y = ls_mx_cell(p.y), Z = ls_mx_cell(p.z); \\
+    float fx = p.x - floor(p.x), fy = p.y - floor(p.y), fz = p.z - floor(p.z); \\
+    float s = ls_mx_fade(fx), t = ls_mx_fade(fy), w = ls_mx_fade(fz); \\
+    precise float s1 = 1.0 - s, t1 = 1.0 - t, w1 = 1.0 - w; \\
+    float gx = fx - 1.0, gy = fy - 1.0, gz = fz - 1.0; \\
+    precise T r = w1 * (t1 * (GRAD(ls_mx_hash(X, Y, Z), fx, fy, fz) * s1 \\
+                              + GRAD(ls_mx_hash(X + 1u, Y, Z), gx, fy, fz) * s) \\
+                        + t * (GRAD(ls_mx_hash(X, Y + 1u, Z), fx, gy, fz) * s1 \\
+                               + GRAD(ls_mx_hash(X + 1u, Y + 1u, Z), gx, gy, fz) * s)) \\
+                + w * (t1 * (GRAD(ls_mx_hash(X, Y, Z + 1u), fx, fy, gz) * s1 \\
+                             + GRAD(ls_mx_hash(X + 1u, Y, Z + 1u), gx, fy, gz) * s) \\
+                       + t * (GRAD(ls_mx_hash(X, Y + 1u, Z + 1u), fx, gy, gz) * s1 \\
+                              + GRAD(ls_mx_hash(X + 1u, Y + 1u, Z + 1u), gx, gy, gz) * s)); \\
+    precise T scaled = SCALE * r; \\
+    return scaled;
+float ls_mx_perlin(vec2 p) { LS_MX_PERLIN2(float, ls_mx_grad, 0.6616) }
+vec3 ls_mx_perlin3(vec2 p) { LS_MX_PERLIN2(vec3, ls_mx_grad3, 0.6616) }
+float ls_mx_perlin(vec3 p) { LS_MX_PERLIN3(float, ls_mx_grad, 0.982) }
+vec3 ls_mx_perlin3(vec3 p) { LS_MX_PERLIN3(vec3, ls_mx_grad3, 0.982) }
+#undef LS_MX_PERLIN2
+#undef LS_MX_PERLIN3"""
+
+_MX_CELL = """// builtins._mx_cell: one hash per lattice cell (three for vec3 results).
+float ls_mx_cell_noise(float p) { return ls_mx_to01(ls_mx_hash(ls_mx_cell(p))); }
+float ls_mx_cell_noise(vec2 p) { return ls_mx_to01(ls_mx_hash(ls_mx_cell(p.x), ls_mx_cell(p.y))); }
+float ls_mx_cell_noise(vec3 p) {
+    return ls_mx_to01(ls_mx_hash(ls_mx_cell(p.x), ls_mx_cell(p.y), ls_mx_cell(p.z)));
+}
+float ls_mx_cell_noise(vec4 p) {
+    return ls_mx_to01(ls_mx_hash(ls_mx_cell(p.x), ls_mx_cell(p.y), ls_mx_cell(p.z),
+                                 ls_mx_cell(p.w)));
+}
+vec3 ls_mx_cell_noise3(float p) {
+    uint x = ls_mx_cell(p);
+    return vec3(ls_mx_to01(ls_mx_hash(x, 0u)), ls_mx_to01(ls_mx_hash(x, 1u)),
+                ls_mx_to01(ls_mx_hash(x, 2u)));
+}
+vec3 ls_mx_cell_noise3(vec2 p) {
+    uint x = ls_mx_cell(p.x), y = ls_mx_cell(p.y);
+    return vec3(ls_mx_to01(ls_mx_hash(x, y, 0u)), ls_mx_to01(ls_mx_hash(x, y, 1u)),
+                ls_mx_to01(ls_mx_hash(x, y, 2u)));
+}
+vec3 ls_mx_cell_noise3(vec3 p) {
+    uint s = ls_mx_seed(4u);
+    uint a = s + ls_mx_cell(p.x), b = s + ls_mx_cell(p.y), c = s + ls_mx_cell(p.z);
+    ls_mx_bjmix(a, b, c);
+    return vec3(ls_mx_to01(ls_mx_bjfinal(a, b, c)), ls_mx_to01(ls_mx_bjfinal(a + 1u, b, c)),
+                ls_mx_to01(ls_mx_bjfinal(a + 2u, b, c)));
+}
+vec3 ls_mx_cell_noise3(vec4 p) {
+    uint s = ls_mx_seed(5u);
+    uint a = s + ls_mx_cell(p.x), b = s + ls_mx_cell(p.y), c = s + ls_mx_cell(p.z);
+    ls_mx_bjmix(a, b, c);
+    a += ls_mx_cell(p.w);
+    return vec3(ls_mx_to01(ls_mx_bjfinal(a, b, c)), ls_mx_to01(ls_mx_bjfinal(a, b + 1u, c)),
+                ls_mx_to01(ls_mx_bjfinal(a, b + 2u, c)));
+}"""
+
+_MX_WORLEY = """// builtins._mx_worley: the nearest jittered feature points of the 3^d
+// neighbouring cells (x-major), kept sorted in d.xyz; style 1 returns the
+// cell noise of the nearest one.  Metric 0 Euclidean, 1 squared, 2 Manhattan,
+// 3 Chebyshev.
+float ls_mx_metric(vec2 d, int metric) {
+    vec2 a = abs(d);
+    return metric == 2 ? a.x + a.y : (metric == 3 ? max(a.x, a.y) : d.x * d.x + d.y * d.y);
+}
+float ls_mx_metric(vec3 d, int metric) {
+    vec3 a = abs(d);
+    return metric == 2 ? a.x + a.y + a.z
+         : (metric == 3 ? max(max(a.x, a.y), a.z) : d.x * d.x + d.y * d.y + d.z * d.z);
+}
+// Insert distance `dist` of feature offset `diff` into the sorted `best`.
+#define LS_MX_KEEP(V) \\
+    float dist = ls_mx_metric(diff, metric); \\
+    if (dist < best.x) { best.z = best.y; best.y = best.x; best.x = dist; nearest = diff; } \\
+    else if (dist < best.y) { best.z = best.y; best.y = dist; } \\
+    else if (dist < best.z) { best.z = dist; }
+vec3 ls_mx_worley_cells(vec2 p, float jitter, int metric, out vec2 nearest) {
+    int X = int(floor(p.x)), Y = int(floor(p.y));
+    vec2 local = vec2(p.x - floor(p.x), p.y - floor(p.y));
+    vec3 best = vec3(1e6);
+    nearest = vec2(0.0);
+    for (int i = -1; i <= 1; ++i) {
+        for (int j = -1; j <= 1; ++j) {
+            vec2 rand = ls_mx_cell_noise3(vec2(float(X + i), float(Y + j))).xy;
+            precise vec2 off = (rand - 0.5) * jitter + 0.5;
+            precise vec2 diff = (vec2(float(i), float(j)) + off) - local;
+            LS_MX_KEEP(vec2)
+        }
+    }
+    return metric == 0 ? sqrt(best) : best;
+}
+vec3 ls_mx_worley_cells(vec3 p, float jitter, int metric, out vec3 nearest) {
+    int X = int(floor(p.x)), Y = int(floor(p.y)), Z = int(floor(p.z));
+    vec3 local = vec3(p.x - floor(p.x), p.y - floor(p.y), p.z - floor(p.z));
+    vec3 best = vec3(1e6);
+    nearest = vec3(0.0);
+    for (int i = -1; i <= 1; ++i) {
+        for (int j = -1; j <= 1; ++j) {
+            for (int k = -1; k <= 1; ++k) {
+                vec3 rand = ls_mx_cell_noise3(vec3(float(X + i), float(Y + j), float(Z + k)));
+                precise vec3 off = (rand - 0.5) * jitter + 0.5;
+                precise vec3 diff = (vec3(float(i), float(j), float(k)) + off) - local;
+                LS_MX_KEEP(vec3)
+            }
+        }
+    }
+    return metric == 0 ? sqrt(best) : best;
+}
+#undef LS_MX_KEEP
+float ls_mx_worley(vec2 p, float jitter, int style, int metric) {
+    vec2 n; vec3 d = ls_mx_worley_cells(p, jitter, metric, n);
+    return style == 1 ? ls_mx_cell_noise(n + p) : d.x;
+}
+vec2 ls_mx_worley2(vec2 p, float jitter, int style, int metric) {
+    vec2 n; vec3 d = ls_mx_worley_cells(p, jitter, metric, n);
+    return style == 1 ? ls_mx_cell_noise3(n + p).xy : d.xy;
+}
+vec3 ls_mx_worley3(vec2 p, float jitter, int style, int metric) {
+    vec2 n; vec3 d = ls_mx_worley_cells(p, jitter, metric, n);
+    return style == 1 ? ls_mx_cell_noise3(n + p) : d;
+}
+float ls_mx_worley(vec3 p, float jitter, int style, int metric) {
+    vec3 n; vec3 d = ls_mx_worley_cells(p, jitter, metric, n);
+    return style == 1 ? ls_mx_cell_noise(n + p) : d.x;
+}
+vec2 ls_mx_worley2(vec3 p, float jitter, int style, int metric) {
+    vec3 n; vec3 d = ls_mx_worley_cells(p, jitter, metric, n);
+    return style == 1 ? ls_mx_cell_noise3(n + p).xy : d.xy;
+}
+vec3 ls_mx_worley3(vec3 p, float jitter, int style, int metric) {
+    vec3 n; vec3 d = ls_mx_worley_cells(p, jitter, metric, n);
+    return style == 1 ? ls_mx_cell_noise3(n + p) : d;
+}"""
+
+
 SNIPPETS: dict[str, Snippet] = {
     "constants": Snippet(_CONSTANTS),
     "pow": Snippet(_POW, ("constants",)),
@@ -449,6 +668,10 @@ SNIPPETS: dict[str, Snippet] = {
     "shadow": Snippet(_SHADOW),
     "latlong": Snippet(_LATLONG, ("atan2", "asin", "dot")),
     "uniform_env": Snippet(_UNIFORM_ENV, ("constants",)),
+    "mx_hash": Snippet(_MX_HASH),
+    "mx_perlin": Snippet(_MX_PERLIN, ("mx_hash",)),
+    "mx_cell": Snippet(_MX_CELL, ("mx_hash",)),
+    "mx_worley": Snippet(_MX_WORLEY, ("mx_cell",)),
 }
 
 
