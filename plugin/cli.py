@@ -644,13 +644,15 @@ def _write_text(path: str, text: str) -> None:
 
 
 def _specialization_table(report: list[dict], variants: list[str]) -> str:
-    """Per material: IR ops total/static/dynamic/dead, cache, GLSL size (the
-    paper's Figs. 3-3 and 3-5).  The material column is as wide as the
+    """Per material: IR ops total/static/dynamic/dead, cache, control flow
+    (conditionals/loops as lowered, left after folding, dynamic), GLSL size
+    (the paper's Figs. 3-3 and 3-5).  The material column is as wide as the
     longest path: paths are printed whole."""
     width = max([len("material"), *(len(r["material"]) for r in report)])
     lines = [f"light variants: {', '.join(variants) or 'none'}",
              f"{'material':{width}s} {'ops total/static/dynamic/dead':>30s} "
              f"{'channels (scalars)':>19s} {'editable':>8s} "
+             f"{'if/loop (kept, dynamic)':>23s} "
              f"{'GLSL bytes (ambient / per light)':>34s}"]
     for r in report:
         ops = f"{r['ops_total']}/{r['ops_static']}/{r['ops_dynamic']}/{r['ops_dead']}"
@@ -658,8 +660,10 @@ def _specialization_table(report: list[dict], variants: list[str]) -> str:
         sizes = r["glsl_bytes"]
         per_light = [v for k, v in sizes.items() if k != "ambient"]
         glsl = f"{sizes.get('ambient', 0)} / {min(per_light, default=0)}-{max(per_light, default=0)}"
+        flow = (f"{r['conditionals']}/{r['loops']} ({r['conditionals_specialized']}/"
+                f"{r['loops_specialized']}, {r['dynamic_conditionals']}/{r['dynamic_loops']})")
         lines.append(f"{r['material']:{width}s} {ops:>30s} {cache:>19s} "
-                     f"{r['editable_parameters']:>8d} {glsl:>34s}")
+                     f"{r['editable_parameters']:>8d} {flow:>23s} {glsl:>34s}")
         for key, t in r.get("timings_ms", {}).items():
             lines.append(f"    {key:36s} compile {t['compile']:8.1f} ms   shade {t['shade']:8.2f} ms")
     return "\n".join(lines)

@@ -88,6 +88,16 @@ class SpecializationStats:
     unrolled_loops: int
     rematerialized: int = 0
     recomputed_scalars: int = 0
+    # Control flow (outside the light loop's own iteration): as the front-end
+    # lowered it, what is left once the material's fixed inputs are folded,
+    # and what depends on a dynamic input (a dynamic conditional is
+    # flattened in the static program and kept in the dynamic one).
+    conditionals: int = 0
+    conditionals_specialized: int = 0
+    dynamic_conditionals: int = 0
+    loops: int = 0
+    loops_specialized: int = 0
+    dynamic_loops: int = 0
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -173,7 +183,9 @@ def specialize(program: Program, editable: Iterable[str] = (), *,
     """Split ``program`` for the dynamic inputs: all lights plus the
     parameters whose paths match the ``editable`` globs."""
     diagnostics = diagnostics if diagnostics is not None else Diagnostics()
+    lowered_control_flow = control_flow(program)
     program, dynamic_params = prepare(program, editable)
+    specialized_control_flow = control_flow(program)
     unrolled = 0
     while True:
         analysis = _Analysis(program, dynamic_params, diagnostics)
@@ -183,7 +195,24 @@ def specialize(program: Program, editable: Iterable[str] = (), *,
         unrolled += len(loops)
         program = unroll_loops(program, loops)
     analysis.warn_forced(diagnostics)
-    return _Splitter(program, analysis, dynamic_params, unrolled).split()
+    split = _Splitter(program, analysis, dynamic_params, unrolled).split()
+    dynamic_ifs, dynamic_loops = analysis.dynamic_control_flow()
+    split.stats.conditionals, split.stats.loops = lowered_control_flow
+    split.stats.conditionals_specialized, split.stats.loops_specialized = \
+        specialized_control_flow
+    # An unrolled loop is no longer a loop of the program: count it dynamic
+    # when its copies are.
+    split.stats.dynamic_conditionals = dynamic_ifs
+    split.stats.dynamic_loops = dynamic_loops
+    return split
+
+
+def control_flow(program: Program) -> tuple[int, int]:
+    """(conditionals, loops) of a program: its If statements and its For /
+    While loops (light loops are not counted: every surface has one)."""
+    ifs = sum(1 for s in program.walk_statements() if isinstance(s, If))
+    loops = sum(1 for s in program.walk_statements() if isinstance(s, (For, While)))
+    return ifs, loops
 
 
 class _Analysis:
@@ -276,6 +305,21 @@ class _Analysis:
                              f"{op} depends on {', '.join(inputs)} but has no GPU "
                              "implementation; it is computed at bake time and editing "
                              "those inputs re-bakes")
+
+    def dynamic_control_flow(self) -> tuple[int, int]:
+        """(conditionals, loops) whose control depends on a dynamic input:
+        an If on a dynamic condition, a While on a dynamic condition or a For
+        whose body computes dynamic values."""
+        ifs = loops = 0
+        for stmt in self.program.walk_statements():
+            if isinstance(stmt, If) and stmt.cond.id in self.dynamic:
+                ifs += 1
+            elif isinstance(stmt, While) and stmt.cond.id in self.dynamic:
+                loops += 1
+            elif isinstance(stmt, For) and any(
+                    inner.id in self.dynamic for inner in ir.walk_statements(stmt.body)):
+                loops += 1
+        return ifs, loops
 
     def loops_with_cached_values(self) -> set[int]:
         """For/While loops (not light loops) with a cached value inside."""
