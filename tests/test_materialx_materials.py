@@ -1,0 +1,175 @@
+"""MaterialX materials end to end: stages whose looks are MaterialX networks
+(standard_surface and open_pbr_surface node graphs, a texture, a fractal
+noise, an ``ifgreater`` driven by an editable input, one material from a
+referenced ``.mtlx`` document) render, bake and preview with no fallback,
+and keep the preview == reference chain of docs/architecture.md section 5.
+
+Oracles: the bake resolved on the CPU against the reference render over the
+same visibility samples (shadows off, shading rate = sample spacing: equal
+to float32 rounding, as `test_bake_oracle.py` proves for UsdPreviewSurface);
+the GPU preview's final level against the CPU resolve of the same bake
+(`test_preview_graph.py`'s bound); an edit that flips the ``ifgreater``
+against the reference render of the stage edited in USD.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+from pxr import Sdf, Usd, UsdShade
+
+from lightspeed.bake.bake_pipeline import bake_shot
+from lightspeed.bake.cpu_resolve import resolve_images, shade_full
+from lightspeed.bake.reference_render import ReferenceSettings, render_reference
+from lightspeed.bake.shot_bake import BakeSettings
+from lightspeed.cli import main
+from lightspeed.delegate.preview_session import PreviewSession
+from lightspeed.delegate.scene_sync import sync_stage
+from lightspeed.specialize.diagnostics import Diagnostics
+from lightspeed.specialize.specializer import specialize
+from lightspeed.specialize.usdshade_frontend import lower_material
+
+from materialx_scenes import materialx_shot, mtlx_material, mtlx_shader
+
+S = 2
+SWITCH = "/World/Looks/Marble.inputs:tint_switch"
+FALLBACK_CODES = {"unsupported-material", "unsupported-shader", "composition",
+                  "unsupported-input"}
+# What a fallback or a failed composition says in a command's warnings.
+FALLBACK_WORDS = ("not supported", "falls back", "fallback", "default grey", "file format")
+# float32 GPU arithmetic against numpy's float32 (test_preview_graph.py).
+ATOL = 2e-5
+
+
+def fallback_warnings(diagnostics: Diagnostics) -> list:
+    return [w for w in diagnostics.warnings if w.category in FALLBACK_CODES]
+
+
+@pytest.fixture(scope="module")
+def shot_path(tmp_path_factory):
+    return materialx_shot(tmp_path_factory.mktemp("materialx"))
+
+
+@pytest.fixture(scope="module")
+def synced(shot_path):
+    diagnostics = Diagnostics()
+    scene = sync_stage(str(shot_path), diagnostics=diagnostics, motion_samples=S * S)
+    return scene, diagnostics
+
+
+@pytest.fixture(scope="module")
+def baked(synced):
+    scene, _ = synced
+    return bake_shot(scene, BakeSettings(samples=S, shading_rate=1.0 / S, editable=(SWITCH,)))
+
+
+def test_every_material_is_lowered_from_its_materialx_network(synced):
+    scene, diagnostics = synced
+    assert fallback_warnings(diagnostics) == []
+    ids = {path: {n.shader_id for n in m.nodes.values()} for path, m in scene.materials.items()}
+    assert "ND_standard_surface_surfaceshader" in ids["/World/Looks/Floor"]
+    assert "ND_open_pbr_surface_surfaceshader" in ids["/World/Looks/Marble"]
+    # The referenced .mtlx document composed where usdMtlx would put it.
+    assert "ND_standard_surface_surfaceshader" in ids["/World/Looks/Mtlx/Materials/Gold"]
+    for material in scene.materials.values():
+        programs = lower_material(material, diagnostics)
+        assert programs.path == material.path and programs.surface.has_light_loop()
+    assert fallback_warnings(diagnostics) == []
+
+
+def test_the_bake_resolves_to_the_reference_render(synced, baked):
+    scene, _ = synced
+    bake, context = baked
+    reference = render_reference(scene, ReferenceSettings(samples=S, shadows=False))
+    images = resolve_images(bake, shade_full(context), [light.path for light in scene.lights])
+    scale = np.abs(reference.beauty).max()
+    assert scale > 0.05  # the shot is lit
+    np.testing.assert_allclose(images["beauty"], reference.beauty, rtol=1e-4, atol=1e-5 * scale)
+
+
+def test_the_preview_equals_the_reference_and_an_edit_flips_the_branch(shot_path, synced,
+                                                                        baked, tmp_path):
+    scene, _ = synced
+    bake, _ = baked
+    reference = render_reference(scene, ReferenceSettings(samples=S, shadows=False))
+    with PreviewSession(scene, bake, shadows=False) as session:
+        before = session.render_level("final").copy()
+        np.testing.assert_allclose(before, reference.beauty, atol=ATOL + 1e-4 *
+                                   np.abs(reference.beauty).max())
+        assert session.set(SWITCH, 0.0) == "material"
+        after = session.render_level("final").copy()
+    # The same edit made in USD, rendered from scratch.
+    shutil.copytree(shot_path.parent, tmp_path / "edited")
+    edited_path = tmp_path / "edited" / shot_path.name
+    edited = Usd.Stage.Open(str(edited_path))
+    edited.GetAttributeAtPath(SWITCH).Set(0.0)
+    edited.GetRootLayer().Save()
+    edited_scene = sync_stage(str(edited_path), motion_samples=S * S)
+    expected = render_reference(edited_scene, ReferenceSettings(samples=S, shadows=False))
+    np.testing.assert_allclose(after, expected.beauty,
+                               atol=ATOL + 1e-4 * np.abs(expected.beauty).max())
+    # The ball turned from red-tinted to blue-tinted.
+    ball = np.abs(after - before)[..., :3].sum(axis=-1) > 1e-3
+    assert ball.any()
+    assert before[ball][:, 0].sum() > before[ball][:, 2].sum()
+    assert after[ball][:, 2].sum() > after[ball][:, 0].sum()
+
+
+def test_an_editable_input_driving_ifgreater_makes_a_dynamic_branch(synced):
+    scene, diagnostics = synced
+    programs = lower_material(scene.materials["/World/Looks/Marble"], diagnostics)
+    fixed = specialize(programs.surface).stats
+    editable = specialize(programs.surface, (SWITCH,)).stats
+    assert fixed.conditionals >= 1  # the ifgreater, lowered as an If
+    assert editable.dynamic_conditionals > fixed.dynamic_conditionals
+    assert editable.conditionals_specialized > fixed.conditionals_specialized
+
+
+def test_fractal3d_octaves_are_a_bounded_loop(synced):
+    scene, diagnostics = synced
+    programs = lower_material(scene.materials["/World/Looks/Marble"], diagnostics)
+    assert specialize(programs.surface).stats.loops >= 1
+
+
+def test_an_unknown_node_falls_back_to_the_universal_output_with_one_warning(tmp_path):
+    path = materialx_shot(tmp_path, with_document=False)
+    stage = Usd.Stage.Open(str(path))
+    unknown = UsdShade.Shader.Define(stage, "/World/Looks/Floor/Mystery")
+    unknown.CreateIdAttr("ND_mystery_color3")
+    unknown.CreateOutput("out", Sdf.ValueTypeNames.Color3f)
+    floor = UsdShade.Shader.Get(stage, "/World/Looks/Floor/Surface")
+    floor.GetInput("base_color").ConnectToSource(unknown.ConnectableAPI(), "out")
+    universal = UsdShade.Shader.Define(stage, "/World/Looks/Floor/Preview")
+    universal.CreateIdAttr("UsdPreviewSurface")
+    universal.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set((0.1, 0.6, 0.2))
+    material = UsdShade.Material.Get(stage, "/World/Looks/Floor")
+    material.CreateSurfaceOutput().ConnectToSource(universal.ConnectableAPI(), "surface")
+    stage.GetRootLayer().Save()
+    diagnostics = Diagnostics()
+    scene = sync_stage(str(path), diagnostics=diagnostics)
+    programs = lower_material(scene.materials["/World/Looks/Floor"], diagnostics)
+    named = [w for w in diagnostics.warnings if "ND_mystery_color3" in w.message
+             and w.where == "/World/Looks/Floor/Mystery"]
+    assert len(named) == 1
+    # It renders the UsdPreviewSurface: its diffuse colour is a parameter.
+    assert any(p.path.endswith("Preview.inputs:diffuseColor")
+               for p in programs.surface.params.values())
+
+
+def test_render_bake_and_preview_commands_report_no_fallback(capsys, shot_path, tmp_path):
+    for args in (["render", str(shot_path), "--samples", "1", "--out", str(tmp_path / "r.exr")],
+                 ["bake", str(shot_path), "--samples", "1", "--edit", SWITCH],
+                 ["preview", str(shot_path), "--samples", "1", "--edit", SWITCH, "--set", f"{SWITCH}=0",
+                  "--out", str(tmp_path / "p.exr")],
+                 ["specialize", str(shot_path), "--edit", SWITCH,
+                  "--out", str(tmp_path / "glsl")]):
+        code = main([*args, "--json"])
+        report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert code == 0, (args[0], report)
+        warnings = [w for w in report.get("warnings", [])
+                    if any(word in w for word in FALLBACK_WORDS)]
+        assert warnings == [], (args[0], warnings)
+    marble = next(m for m in report["materials"] if m["material"] == "/World/Looks/Marble")
+    assert marble["dynamic_conditionals"] >= 1 and marble["loops"] >= 1
