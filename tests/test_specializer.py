@@ -633,3 +633,71 @@ def test_a_join_defines_its_variable_so_a_cached_join_can_be_read_back():
     defined = [graph.var_of_def[n.id] for n in joins]
     assert all(d is x for d in defined if not isinstance(d, tuple))
     assert any(d is x for d in defined)
+
+
+# ------------------------------------------------- MaterialX surfaces
+
+# Inputs of each MaterialX surface a look artist edits, with random ranges.
+MATERIALX_SURFACES = {
+    "ND_standard_surface_surfaceshader": {
+        "base": (0.2, 1.0), "base_color": (0.0, 1.0), "diffuse_roughness": (0.0, 1.0),
+        "metalness": (0.0, 1.0), "specular": (0.0, 1.0), "specular_color": (0.5, 1.0),
+        "specular_roughness": (0.05, 1.0), "specular_IOR": (1.1, 2.5),
+        "specular_anisotropy": (0.0, 0.8), "sheen": (0.0, 1.0), "sheen_color": (0.0, 1.0),
+        "coat": (0.0, 1.0), "coat_roughness": (0.05, 0.6), "coat_color": (0.5, 1.0),
+        "thin_film_thickness": (0.0, 600.0), "emission": (0.0, 0.5),
+        "emission_color": (0.0, 1.0), "subsurface": (0.0, 1.0), "opacity": (0.3, 1.0),
+    },
+    "ND_open_pbr_surface_surfaceshader": {
+        "base_weight": (0.2, 1.0), "base_color": (0.0, 1.0),
+        "base_diffuse_roughness": (0.0, 1.0), "base_metalness": (0.0, 1.0),
+        "specular_weight": (0.0, 1.0), "specular_color": (0.5, 1.0),
+        "specular_roughness": (0.05, 1.0), "specular_ior": (1.1, 2.5),
+        "specular_roughness_anisotropy": (0.0, 0.8), "fuzz_weight": (0.0, 1.0),
+        "coat_weight": (0.0, 1.0), "coat_roughness": (0.05, 0.6), "coat_darkening": (0.0, 1.0),
+        "thin_film_weight": (0.0, 1.0), "emission_luminance": (0.0, 0.5),
+        "subsurface_weight": (0.0, 1.0), "geometry_opacity": (0.3, 1.0),
+    },
+}
+
+
+def random_materialx_material(rng: np.random.Generator, nodedef: str) -> Material:
+    """One MaterialX surface node with random values for its artist inputs
+    (some left at the library default), as the sync reads a USD network."""
+    from lightspeed.specialize.materialx_library import node_definition
+
+    surf = f"{MAT}/Surface"
+    definition = node_definition(nodedef)
+    inputs = {}
+    for name, (low, high) in MATERIALX_SURFACES[nodedef].items():
+        if rng.uniform() < 0.3:
+            continue
+        width = definition.input(name).ir_type.width
+        value = rng.uniform(low, high, width)
+        inputs[name] = shader_input(surf, name, float(value[0]) if width == 1 else tuple(value))
+    nodes = {surf: ShaderNode(surf, nodedef, inputs)}
+    return Material(MAT, 1, nodes, Connection(surf, "out"))
+
+
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(0, 2 ** 31), nodedef=st.sampled_from(sorted(MATERIALX_SURFACES)),
+       edit_count=st.integers(0, 5),
+       kinds=st.lists(st.sampled_from(["sphere", "rect", "distant", "dome"]), min_size=1,
+                      max_size=2))
+def test_static_plus_dynamic_equals_the_full_materialx_surface_for_any_edit(
+        seed, nodedef, edit_count, kinds):
+    """Issue 15's split equivalence: standard_surface and open_pbr_surface,
+    expanded from the MaterialX library's graphs, split for any subset of
+    their inputs and re-shaded with new values, equal the full program."""
+    rng = np.random.default_rng(seed)
+    program = lower_material(random_materialx_material(rng, nodedef)).surface
+    names = sorted(MATERIALX_SURFACES[nodedef])
+    edits = [f"*.inputs:{names[i]}" for i in rng.choice(len(names), edit_count, replace=False)]
+    edits = [g for g in edits if not g.endswith(("opacity", "geometry_opacity"))]
+    n = 48
+    st_values = rng.uniform(0, 2, (n, 2))
+    tangents = (np.tile(np.float32([1, 0, 0]), (n, 1)), np.tile(np.float32([0, 1, 0]), (n, 1)))
+    points = shading_points(n, rng, LiteralPrimvars(tangents=tangents, st=st_values))
+    lights = [light(k, rng, i) for i, k in enumerate(kinds)]
+    split_and_compare(program, points, lights, edits, new_values(program, edits, rng),
+                      atol=2e-6)
