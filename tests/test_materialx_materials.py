@@ -31,7 +31,8 @@ from lightspeed.specialize.diagnostics import Diagnostics
 from lightspeed.specialize.specializer import specialize
 from lightspeed.specialize.usdshade_frontend import lower_material
 
-from materialx_scenes import materialx_shot, mtlx_material, mtlx_shader
+from materialx_scenes import materialx_shot
+from test_usd_wg_stages_sync import ASSETS
 
 S = 2
 SWITCH = "/World/Looks/Marble.inputs:tint_switch"
@@ -173,3 +174,55 @@ def test_render_bake_and_preview_commands_report_no_fallback(capsys, shot_path, 
         assert warnings == [], (args[0], warnings)
     marble = next(m for m in report["materials"] if m["material"] == "/World/Looks/Marble")
     assert marble["dynamic_conditionals"] >= 1 and marble["loops"] >= 1
+
+
+# ---------------------------------------------------------------- foreign content
+
+USD_WG = ASSETS / "test_assets" / "TextureCoordinateTest"
+
+
+def render_usd_wg(name: str):
+    from pxr import UsdLux
+
+    from test_usd_wg_stages_sync import SESSION_CAMERA, add_session_camera
+
+    stage = Usd.Stage.Open(str(USD_WG / name))
+    add_session_camera(stage)
+    with Usd.EditContext(stage, stage.GetSessionLayer()):
+        UsdLux.DomeLight.Define(stage, "/__SessionDome").CreateIntensityAttr(1.0)
+    diagnostics = Diagnostics()
+    scene = sync_stage(stage, camera_path=SESSION_CAMERA, resolution=(64, 48),
+                       diagnostics=diagnostics)
+    result = render_reference(scene, ReferenceSettings(samples=2, light_samples=4,
+                                                       shadows=False), diagnostics)
+    return scene, result, diagnostics
+
+
+def test_the_usd_wg_materialx_texture_coordinate_test_maps_like_its_preview_surface_twin():
+    """Foreign content: the USD Working Group's TextureCoordinateTest ships
+    the same four textured quads twice - UsdPreviewSurface materials, and
+    standard_surface materials in a referenced .mtlx document.  The MaterialX
+    version composes, lowers with no fallback, and each quad shows the same
+    texture layout: its image correlates with the preview-surface twin's
+    (whose texture is scaled per channel by a colour) on that colour's
+    dominant channel."""
+    if not (USD_WG / "TextureCoordinateTestMaterialX.usda").is_file():
+        pytest.skip("usd-wg assets are not beside this checkout")
+    twin_scene, twin, _ = render_usd_wg("TextureCoordinateTest.usda")
+    scene, result, diagnostics = render_usd_wg("TextureCoordinateTestMaterialX.usda")
+    assert fallback_warnings(diagnostics) == []
+    assert all(n.shader_id.startswith("ND_") for m in scene.materials.values()
+               for n in m.nodes.values())
+    textured = [mesh for mesh in scene.meshes
+                if any(n.shader_id == "ND_image_color3"
+                       for n in scene.materials[mesh.material_path].nodes.values())]
+    assert len(textured) == 4
+    twins = {mesh.path: mesh.prim_id for mesh in twin_scene.meshes}
+    for mesh in textured:
+        assert twins[mesh.path] == mesh.prim_id  # the same geometry, in the same order
+        seen = result.prim_id == mesh.prim_id
+        assert seen.sum() > 100
+        ours = result.beauty[seen][:, :3].mean(axis=1)
+        theirs = twin.beauty[seen][:, :3]
+        channel = int(np.argmax(theirs.mean(axis=0)))
+        assert np.corrcoef(ours, theirs[:, channel])[0, 1] > 0.98, mesh.path
