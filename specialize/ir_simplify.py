@@ -129,6 +129,11 @@ def fold_expr(expr: Expr, memo: dict[int, Expr] | None = None) -> Expr:
             out = args[1]
         elif expr.op == "div" and _is_one(args[1]) and args[0].type == t:
             out = args[0]
+        elif expr.op == "mix" and (_is_zero(args[2]) or _is_one(args[2])):
+            # mix(a, b, 0) is a, mix(a, b, 1) is b: a MaterialX graph mixes a
+            # lobe in by its weight, and a weight of 0 or 1 drops a whole lobe.
+            chosen = args[0] if _is_zero(args[2]) else args[1]
+            out = chosen if chosen.type == t else Call(expr.op, args, t)
         elif expr.op == "select" and isinstance(args[0], Const) and np.ndim(args[0].value) == 0:
             chosen = args[1] if bool(args[0].value) else args[2]
             out = chosen if chosen.type == t else Call(expr.op, args, t)

@@ -701,3 +701,30 @@ def test_static_plus_dynamic_equals_the_full_materialx_surface_for_any_edit(
     lights = [light(k, rng, i) for i, k in enumerate(kinds)]
     split_and_compare(program, points, lights, edits, new_values(program, edits, rng),
                       atol=2e-6)
+
+
+def test_a_lobe_mixed_in_by_a_fixed_weight_of_zero_or_one_is_folded_away():
+    """MaterialX graphs blend lobes with mix(base, lobe, weight); with the
+    weight bound to 0 the lobe is dead code, with 1 the base is: open_pbr's
+    thin-film lobe alone was ~800 dynamic operations per light."""
+    from lightspeed.specialize.ir_simplify import bind_parameters, simplify
+
+    b = ProgramBuilder("mix", "surface")
+    u = b.primvar("u", FLOAT, 0.0)
+    w = b.param("w", FLOAT, 0.0, path="/M.inputs:w")
+    b.output("Ci", color(call_mix(u, call_sin(u), w)))
+    program = b.build()
+    ops = lambda p: {e.op for e in p.walk_expressions() if isinstance(e, ir.Call)}  # noqa: E731
+    assert "sin" not in ops(simplify(bind_parameters(program, set())))
+    program.params["w"].default = 1.0
+    folded = simplify(bind_parameters(program, set()))
+    assert "sin" in ops(folded) and "mix" not in ops(folded)
+    assert "mix" in ops(simplify(bind_parameters(program, {"w"})))  # editable: kept
+
+
+def call_mix(a, b, t):
+    return ir.call("mix", a, b, t)
+
+
+def call_sin(x):
+    return ir.call("sin", x)
