@@ -36,7 +36,7 @@ from .diagnostics import Diagnostics
 from .ir import FLOAT2, Expr, IRType
 from .ir_builder import ProgramBuilder, call, normalize
 from .materialx_library import (VALUE_TYPES, NodeDefinition, definition_of_node,
-                                implementation_graph, node_definition)
+                                embed_matrix33, implementation_graph, node_definition)
 from .materialx_nodes import NodeCall, implementation_for, unsupported_reason
 
 MTLX_RENDER_CONTEXT = "mtlx"
@@ -220,6 +220,8 @@ def constant(value: Any, t: IRType) -> Expr:
         return ir.Const(int(value), ir.INT)
     if t == ir.MATRIX:
         flat = tuple(float(v) for v in _flatten(value))
+        if len(flat) == 9:  # a matrix33 (materialx_library.VALUE_TYPES)
+            flat = embed_matrix33(flat)
         return ir.Const(flat if len(flat) == 16 else _IDENTITY, ir.MATRIX)
     return ir.Const(_convert_value(value, t, "MaterialX library"), t)
 
@@ -273,7 +275,23 @@ def lower_node(ctx: Any, definition: NodeDefinition, inputs: dict[str, Any],
     implementation = implementation_for(definition)
     if implementation is None:
         raise KeyError(f"MaterialX {definition.name} has no IR implementation")
-    return implementation(NodeCall(definition, inputs, tokens, ctx, path, authored))
+    outputs = implementation(NodeCall(definition, inputs, tokens, ctx, path, authored))
+    for name, mx_type in definition.outputs.items():
+        if mx_type == "matrix33" and isinstance(outputs.get(name), Expr):
+            outputs[name] = reembed_matrix33(outputs[name])
+    return outputs
+
+
+_BLOCK_MASK = ir.Const(tuple(float(i < 3 and j < 3) for i in range(4) for j in range(4)),
+                       ir.MATRIX)
+_CORNER = ir.Const(tuple(float(i == j == 3) for i in range(4) for j in range(4)), ir.MATRIX)
+
+
+def reembed_matrix33(m: Expr) -> Expr:
+    """A matrix33 result put back in its embedding: the 4x4 maths of a 3x3
+    keeps the block, but ``add``, ``subtract`` and the ``FA`` variants touch
+    the identity around it too (m * mask + corner, elementwise)."""
+    return m * _BLOCK_MASK + _CORNER
 
 
 def default_input(ctx: Any, inp) -> Any:
@@ -299,7 +317,8 @@ def _expand_graph(ctx: Any, definition: NodeDefinition, inputs: dict[str, Any],
     def inner_outputs(name: str) -> dict[str, Any]:
         if name not in done:
             node = graph.getNode(name)
-            done[name] = _lower_graph_node(ctx, node, inputs, tokens, inner_outputs,
+            done[name] = _lower_graph_node(ctx, node, definition, inputs, tokens,
+                                           inner_outputs,
                                            f"{path}/{definition.graph_name}/{name}")
         return done[name]
 
@@ -315,13 +334,24 @@ def _expand_graph(ctx: Any, definition: NodeDefinition, inputs: dict[str, Any],
     return outputs
 
 
+def _through_interface(value: str, outer: Any, inner: Any) -> str:
+    """An enumerated string passed into a graph: MaterialX connects enums by
+    *index*, so UsdUVTexture's wrapS "black" (0 of black, clamp, repeat,
+    mirror) reaches its image as "constant" (0 of constant, clamp, periodic,
+    mirror)."""
+    if outer is None or not outer.enum or not inner.enum or value not in outer.enum:
+        return value
+    index = outer.enum.index(value)
+    return inner.enum[index] if index < len(inner.enum) else value
+
+
 def _pick_output(produced: dict[str, Any], name: str) -> Any:
     if name:
         return produced[name]
     return produced.get("out", next(iter(produced.values())))
 
 
-def _lower_graph_node(ctx: Any, node: Any, outer_inputs: dict[str, Any],
+def _lower_graph_node(ctx: Any, node: Any, outer: NodeDefinition, outer_inputs: dict[str, Any],
                       outer_tokens: dict[str, str], inner_outputs, path: str) -> dict[str, Any]:
     definition = definition_of_node(node)
     if definition is None:
@@ -335,7 +365,8 @@ def _lower_graph_node(ctx: Any, node: Any, outer_inputs: dict[str, Any],
         interface = element.getInterfaceName()
         if interface:
             if declared.is_token:
-                tokens[declared.name] = outer_tokens.get(interface, "")
+                tokens[declared.name] = _through_interface(
+                    outer_tokens.get(interface, ""), outer.input(interface), declared)
             elif interface in outer_inputs:
                 inputs[declared.name] = outer_inputs[interface]
             # An interface the outer node does not have keeps the default.
@@ -455,8 +486,23 @@ class UsdNetworkLowering:
                 continue
             if default is None:
                 default = zero_of(t).value.tolist() if t.kind != "string" else ""
+            if declared.mx_type == "matrix33":
+                inputs[declared.name] = self._matrix33_param(node, declared.name, usd_input,
+                                                             default)
+                continue
             inputs[declared.name] = self.params.input_expr(node, declared.name, t, default)
         return lower_node(self.ctx, definition, inputs, tokens, node.path, frozenset(authored))
+
+    def _matrix33_param(self, node: Any, name: str, usd_input: Any, default: Any) -> Expr:
+        """A matrix33 input's parameter, its nine values embedded in a MATRIX."""
+        value = usd_input.value if usd_input is not None and usd_input.value is not None \
+            else default
+        flat = tuple(float(v) for v in _flatten(value))
+        embedded = embed_matrix33(flat) if len(flat) == 9 else flat
+        path = usd_input.param_path if usd_input is not None and usd_input.param_path \
+            else f"{node.path}.inputs:{name}"
+        return self.ctx.b.param(self.params._uniform_name(node, name, path), ir.MATRIX,
+                                embedded, path)
 
 
 def lower_materialx_material(material: Any, terminal: Any, diagnostics: Diagnostics,

@@ -21,6 +21,8 @@ import functools
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from . import ir
 from .ir import IRType
 
@@ -37,6 +39,10 @@ VALUE_TYPES: dict[str, IRType] = {
     "vector3": ir.VECTOR,
     "vector4": ir.FLOAT4,
     "matrix44": ir.MATRIX,
+    # A matrix33 is a MATRIX holding it in its upper-left 3x3, the rest of
+    # the identity around it (`embed_matrix33`): the 4x4 products, inverse,
+    # transpose and determinant then give the 3x3 ones.
+    "matrix33": ir.MATRIX,
     "string": ir.STRING,
     "filename": ir.STRING,
 }
@@ -46,7 +52,6 @@ CLOSURE_TYPES = frozenset({"BSDF", "EDF", "VDF", "surfaceshader", "material",
                            "displacementshader", "volumeshader", "lightshader"})
 # Types the IR has no representation for (the reason is reported).
 UNSUPPORTED_TYPES = {
-    "matrix33": "the IR has no 3x3 matrix type (matrix44 covers the transforms)",
     "floatarray": "the IR has no array values",
     "integerarray": "the IR has no array values",
 }
@@ -123,6 +128,17 @@ def library_version() -> str:
     import MaterialX as mx
 
     return mx.getVersionString()
+
+
+def embed_matrix33(values: Any) -> tuple[float, ...]:
+    """Nine row-major values of a matrix33 as the 16 of its MATRIX."""
+    flat = [float(v) for v in np.asarray(values, dtype=np.float64).reshape(-1)]
+    if len(flat) != 9:
+        raise ValueError(f"a matrix33 has 9 values, not {len(flat)}")
+    out = [float(i == j) for i in range(4) for j in range(4)]
+    for r in range(3):
+        out[4 * r:4 * r + 3] = flat[3 * r:3 * r + 3]
+    return tuple(out)
 
 
 def python_value(element: Any) -> Any:
@@ -218,6 +234,7 @@ def _inputs_match(nodedef: Any, node: Any) -> bool:
 
 
 __all__ = ["VALUE_TYPES", "CLOSURE_TYPES", "UNSUPPORTED_TYPES", "NodeInput", "NodeDefinition",
+           "embed_matrix33",
            "library", "library_version", "python_value", "node_definition",
            "all_node_definitions", "is_materialx_id", "implementation_graph",
            "definition_of_node"]

@@ -34,8 +34,9 @@ MATRIX convention (`builtins.py`): GLSL receives the same 16 values as a
 column-major ``mat4``, i.e. the transpose, so MaterialX's
 ``mx_matrix_mul(m, v)`` (``m * v``) is the IR's row-vector product ``v M`` and
 its ``mx_matrix_mul(in2, in1)`` (``multiply``) is the row-major product
-``in1 in2``.  The IR has no 3x3 matrix: matrix33 variants are excluded by the
-registry contract.
+``in1 in2``.  A matrix33 is the 3x3 block of a MATRIX (the rest identity;
+`materialx_library.embed_matrix33`), so the 4x4 code serves it, and the
+front-end restores the identity around results that touch it.
 
 Spaces.  ``transformpoint``/``vector``/``normal`` between "object" ("model")
 and "world" use the lowering context's ``object_to_world()`` matrix (the
@@ -193,15 +194,17 @@ def _determinant(m: Expr) -> Expr:
 
 
 def _row_times_matrix(v: Expr, m: Expr) -> Expr:
-    """A vector4 times a matrix, ``v M`` (MaterialX ``mx_matrix_mul(m, v)``)."""
+    """A vector4 times a matrix, ``v M`` (MaterialX ``mx_matrix_mul(m, v)``);
+    a 3-vector times the 3x3 block of a matrix33's embedding."""
     vc, e = _components(v), _matrix_entries(m)
+    size = len(vc)
     out = []
-    for col in range(4):
+    for col in range(size):
         s = vc[0] * e[col]
-        for k in range(1, 4):
+        for k in range(1, size):
             s = s + vc[k] * e[4 * k + col]
         out.append(s)
-    return call("make_float4", *out)
+    return call("make_float4" if size == 4 else "make_vector", *out)
 
 
 # --------------------------------------------------------------------------
@@ -325,7 +328,9 @@ def invertmatrix(c: NodeCall) -> Outputs:
 def creatematrix(c: NodeCall) -> Outputs:
     """Rows ``in1``..``in4`` (GLSL columns): vector3 rows get the affine
     column (0, 0, 0, 1)."""
-    rows = [as_expr(c.inputs[f"in{i}"]) for i in range(1, 5)]
+    rows = [as_expr(c.inputs[f"in{i}"]) for i in range(1, 5) if f"in{i}" in c.inputs]
+    if len(rows) == 3:  # matrix33: the rows' block in the identity
+        rows.append(Const((0.0, 0.0, 0.0), VECTOR))
     entries: list[Expr] = []
     for i, row in enumerate(rows):
         parts = _components(row)
@@ -337,8 +342,15 @@ def creatematrix(c: NodeCall) -> Outputs:
 
 @node("transformmatrix")
 def transformmatrix(c: NodeCall) -> Outputs:
-    """``vector3M4``: ``(vec4(in, 1) M).xyz``; ``vector4``: ``in M``."""
+    """``vector3M4``: ``(vec4(in, 1) M).xyz``; ``vector4``: ``in M``;
+    ``vector3`` (matrix33): ``in M``; ``vector2M3``: ``(vec3(in, 1) M).xy``."""
     v, m = as_expr(c.inputs["in"]), as_expr(c.inputs["mat"])
+    three = c.definition.input("mat").mx_type == "matrix33"
+    if v.type.width == 2:
+        row = _row_times_matrix(call("make_vector", v[0], v[1], 1.0), m)
+        return _out(c, call("make_float2", row[0], row[1]))
+    if v.type.width == 3 and three:
+        return _out(c, _row_times_matrix(as_type(v, VECTOR), m))
     if v.type.width == 3:
         return _out(c, call("transform_point", m, call("to_point", v)))
     return _out(c, _row_times_matrix(v, m))
@@ -558,7 +570,10 @@ def extract(c: NodeCall) -> Outputs:
     at lowering time."""
     x = as_expr(c.inputs["in"])
     index = as_expr(c.inputs["index"])
-    if x.type == MATRIX:
+    if x.type == MATRIX and c.definition.input("in").mx_type == "matrix33":
+        e = _matrix_entries(x)
+        choices = [call("make_vector", *e[4 * r:4 * r + 3]) for r in range(3)]
+    elif x.type == MATRIX:
         e = _matrix_entries(x)
         choices = [call("make_float4", *e[4 * r:4 * r + 4]) for r in range(4)]
     else:
