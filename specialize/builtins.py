@@ -438,9 +438,11 @@ for _name, (_fn, _fp) in _unary_math.items():
 _register("atan2", _fixed(FLOAT), lambda v, t: _f32(np.arctan2(v[0], v[1])))
 _register("min", _widest, _elementwise(np.minimum))
 _register("max", _widest, _elementwise(np.maximum))
-_register("clamp", _widest, _elementwise(lambda x, lo, hi: np.minimum(np.maximum(x, lo), hi)),
+# clamp/saturate of a NaN give the lower bound, as the GPU's do (its max
+# returns the non-NaN operand): numpy and the GLSL agree on a guarded 0/0.
+_register("clamp", _widest, _elementwise(lambda x, lo, hi: np.fmin(np.fmax(x, lo), hi)),
           lambda v, d, t: np.asarray(d[0]) * ((np.asarray(v[0]) >= v[1]) & (np.asarray(v[0]) <= v[2])))
-_register("saturate", _same_as(0), lambda v, t: np.minimum(np.maximum(v[0], 0.0), 1.0))
+_register("saturate", _same_as(0), lambda v, t: np.fmin(np.fmax(v[0], 0.0), 1.0))
 _register("mix", _widest, _elementwise(lambda a, b, s: a * (1 - s) + b * s), _d_mix)
 _register("step", _widest, _elementwise(lambda e, x: (x >= e).astype(np.float32)))
 _register("smoothstep", _widest, _elementwise(_smoothstep))

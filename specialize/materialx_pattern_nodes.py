@@ -528,10 +528,28 @@ def _file_color_space(c: NodeCall) -> str:
     space = c.tokens.get("file.colorspace", "")
     decoding = FILE_COLOR_SPACES.get(space)
     if decoding is None:
+        if _library_transform(c, space) is not None:
+            return "raw"  # decoded after the lookup by MaterialX's own transform
         c.warn("unsupported-colorspace", f"file colour space {space!r} is not supported; "
                                          "reading the texture as raw")
         return "raw"
     return decoding
+
+
+def _library_transform(c: NodeCall, space: str):
+    """MaterialX's own colour transform from ``space`` to the scene-linear
+    lin_rec709 (the cmlib node graphs ``ND_<space>_to_lin_rec709_<type>``:
+    acescg, adobergb, displayp3, the gamma spaces...), or None."""
+    from .materialx_frontend import definition_support
+    from .materialx_library import node_definition
+
+    if not space or c.definition.output_type not in ("color3", "color4"):
+        return None
+    name = f"ND_{space}_to_lin_rec709_{c.definition.output_type}"
+    definition = node_definition(name)
+    if definition is None or definition_support(name) is not None:
+        return None
+    return definition
 
 
 def _wrap_mode(c: NodeCall, name: str) -> str:
@@ -566,12 +584,14 @@ def _border_coverage(file: str, uv: Expr, wrap_u: str, wrap_v: str, space: str,
     return select(energy > 0.0, ratio, select(inside, 1.0, 0.0))
 
 
-def _texel_centre(file: str, uv: Expr) -> Expr:
+def _texel_centre(file: str, uv: Expr, wraps: tuple[str, str]) -> Expr:
     """"closest" filtering: the coordinates moved to the centre of the texel
     they fall in, where a bilinear lookup returns that texel alone (rows
     count from the top, t = 1; `textures._bilinear`).  The size is the
     file's, read at lowering; ``floor`` has no derivative, so the footprint
-    is one texel and the lookup reads level 0, as GL_NEAREST does."""
+    is one texel and the lookup reads level 0, as GL_NEAREST does.  Repeat
+    and mirror axes are first reduced to one period (1 and 2), so a far
+    coordinate (|uv| ~ 1e3) keeps the float32 precision to pick its texel."""
     from .diagnostics import InputError
     from .textures import probe_texture
 
@@ -582,8 +602,14 @@ def _texel_centre(file: str, uv: Expr) -> Expr:
     if info is None:
         return uv
     w, h = float(info.width), float(info.height)
-    s = (call("floor", uv[0] * w) + 0.5) / w
-    t = 1.0 - (call("floor", (1.0 - uv[1]) * h) + 0.5) / h
+    period = {"repeat": 1.0, "mirror": 2.0}
+    s, t = uv[0], uv[1]
+    if wraps[0] in period:
+        s = s - period[wraps[0]] * call("floor", s / period[wraps[0]])
+    if wraps[1] in period:
+        t = t - period[wraps[1]] * call("floor", t / period[wraps[1]])
+    s = (call("floor", s * w) + 0.5) / w
+    t = 1.0 - (call("floor", (1.0 - t) * h) + 0.5) / h
     return call("make_float2", s, t)
 
 
@@ -597,7 +623,7 @@ def image(c: NodeCall) -> Outputs:
     wrap_u, wrap_v = _wrap_mode(c, "uaddressmode"), _wrap_mode(c, "vaddressmode")
     uv = c.inputs["texcoord"]
     if filtering == "closest":
-        uv = _texel_centre(file, uv)
+        uv = _texel_centre(file, uv, (wrap_u, wrap_v))
     elif filtering != "linear":
         c.warn("unsupported-input", f"filtertype {filtering!r} is filtered as linear")
     texel = call("texture", file, uv, wrap_u, wrap_v, space,
@@ -612,6 +638,13 @@ def image(c: NodeCall) -> Outputs:
         # add the default for the filter weight that fell outside.
         coverage = _border_coverage(file, uv, wrap_u, wrap_v, space, texel)
         value = value + (1.0 - coverage) * default
+    transform = _library_transform(c, c.tokens.get("file.colorspace", ""))
+    if transform is not None and FILE_COLOR_SPACES.get(c.tokens["file.colorspace"]) is None:
+        # As MaterialX's colour management does: the filtered lookup, then
+        # the space's transform node (expanded from the library's graph).
+        from .materialx_frontend import lower_node
+
+        value = lower_node(c.ctx, transform, {"in": value}, {}, f"{c.path}:colorspace")["out"]
     valid = call("texture_valid", file, space)
     return _out(c, select(valid, value, default))
 

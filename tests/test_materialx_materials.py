@@ -226,3 +226,41 @@ def test_the_usd_wg_materialx_texture_coordinate_test_maps_like_its_preview_surf
         theirs = twin.beauty[seen][:, :3]
         channel = int(np.argmax(theirs.mean(axis=0)))
         assert np.corrcoef(ours, theirs[:, channel])[0, 1] > 0.98, mesh.path
+
+
+def test_an_image_in_acescg_is_decoded_by_materialx_s_own_colour_transform(tmp_path):
+    """A file colour space with no decoding of ours goes through MaterialX's
+    cmlib transform to lin_rec709 after the lookup, as MaterialX's colour
+    management does: the ACEScg (AP1) to Rec.709 primaries matrix."""
+    import dataclasses
+
+    from PIL import Image
+
+    from lightspeed.specialize import ir
+    from lightspeed.specialize.interpreter import run_program
+    from lightspeed.specialize.ir_builder import ProgramBuilder
+    from lightspeed.specialize.materialx_frontend import MaterialGeometry, lower_node
+    from lightspeed.specialize.materialx_library import node_definition
+    from lightspeed.specialize.shading_points import ShadingPoints, ShadingServices
+
+    file = tmp_path / "flat.png"
+    Image.fromarray(np.full((4, 4, 3), (200, 100, 50), np.uint8)).save(file)
+
+    def decoded(space: str):
+        b = ProgramBuilder("image", "surface")
+        diagnostics = Diagnostics()
+        out = lower_node(MaterialGeometry(b, diagnostics), node_definition("ND_image_color3"),
+                         {"texcoord": ir.Const((0.5, 0.5), ir.FLOAT2)},
+                         {"file": str(file), "file.colorspace": space})["out"]
+        b.output("Ci", out)
+        program = dataclasses.replace(b.build(), kind="dynamic")
+        assert diagnostics.warnings == []
+        return run_program(program, ShadingPoints(1, {}, ShadingServices()))["Ci"][0]
+
+    raw = decoded("lin_rec709")
+    np.testing.assert_allclose(raw, np.array([200, 100, 50]) / 255.0, rtol=1e-6)
+    # AP1 -> linear Rec.709 (the ACES CSC matrix, D60 -> D65 Bradford).
+    ap1_to_rec709 = np.array([[1.70505, -0.62179, -0.08326],
+                              [-0.13026, 1.14080, -0.01055],
+                              [-0.02400, -0.12897, 1.15297]])
+    np.testing.assert_allclose(decoded("acescg"), ap1_to_rec709 @ raw, rtol=2e-4, atol=1e-5)
