@@ -65,7 +65,10 @@ the MaterialX specification - on random shading points.
    colour attachment); and lanes where only our value is NaN/inf (our
    float32 met 0/0 at degenerate inputs, where GLSL's result is undefined) -
    at most `MAX_NON_FINITE_FRACTION` of them, more is a failure.  Integer
-   and boolean outputs must match exactly.
+   and boolean outputs must match exactly.  MaterialX's conditionals compare
+   as IEEE does, a NaN operand comparing false (`_COMPARISON`: the reading
+   the library's hexagon graph is written for, which llvmpipe's optimizer
+   does not keep).
 
 Settings: the defaults, then each enumerated input's other values one at a
 time (``extract``'s index over its components, ``texcoord``'s over two
@@ -851,6 +854,18 @@ def _normalized_source(source: str) -> str:
 # at x == e.
 GUARDED_BUILTINS = ("pow", "asin", "acos", "atan", "clamp", "smoothstep", "texture")
 _GUARDED = re.compile(r"(?<![\w.])(" + "|".join(GUARDED_BUILTINS) + r")(?!\w)")
+# The conditionals' inline code ``(value1 > value2) ? in1 : in2`` (``>=``,
+# ``==`` likewise) compares values a graph computed; where one is NaN -
+# sqrt of a negative number inside the library's hexagon graph, whose
+# "inside" test is ``sqrt(s) > 0`` - GLSL defines neither the NaN nor the
+# comparison, and NIR rewrites comparisons as if NaN did not exist (in
+# tiledhexagons' shader max(0, [NaN > 0 ? 0 : 1]) came out 0, and 1 with the
+# same graph flattened).  The comparisons go through guards that pin IEEE's
+# answer - false for a NaN operand, through an exact isnan NIR keeps - the
+# reading the hexagon graph is written for (its "inside" is NaN > 0 being
+# false), which hardware gives and our numpy interpreter follows.
+_COMPARISON = re.compile(r"\((\w+) (>=|>|==) (\w+)\) \?")
+_COMPARISON_GUARD = {">": "gt", ">=": "ge", "==": "eq"}
 _MAIN = re.compile(r"\bvoid\s+main\s*\(\s*\)")
 _PIXEL_OUTPUT = re.compile(r"^out\s+vec4\s+(\w+)\s*;", re.M)
 
@@ -885,6 +900,11 @@ def _guard_source() -> str:
              "float mxo_smoothstep(float e0, float e1, float x) {",
              "    if (e0 > e1 || (e0 == e1 && x == e0)) mxo_undefined = true;",
              "    return e0 >= e1 ? (x > e0 ? 1.0 : 0.0) : smoothstep(e0, e1, x); }"]
+    for op, name in ((">", "gt"), (">=", "ge"), ("==", "eq")):
+        lines += [f"bool mxo_{name}(float a, float b) {{",
+                  f"    return !(isnan(a) || isnan(b)) && a {op} b; }}",
+                  f"bool mxo_{name}(int a, int b) {{ return a {op} b; }}"]
+    lines.append("bool mxo_eq(bool a, bool b) { return a == b; }")
     for n in (2, 3, 4):
         v, iv = f"vec{n}", f"ivec{n}"
         comps = "xyzw"[:n]
@@ -920,6 +940,8 @@ def guarded(source: str) -> str:
     """MaterialX's pixel shader with the `GUARDED_BUILTINS` routed through
     the domain guards and the guards' flag written to colour attachment 1."""
     body = _GUARDED.sub(lambda m: "mxo_" + m.group(1), source)
+    body = _COMPARISON.sub(lambda m: f"(mxo_{_COMPARISON_GUARD[m.group(2)]}"
+                                     f"({m.group(1)}, {m.group(3)})) ?", body)
     body = _PIXEL_OUTPUT.sub(lambda m: f"layout(location = 0) out vec4 {m.group(1)};", body)
     body = _MAIN.sub("void mxo_main()", body)
     first, _, rest = body.partition("\n")
