@@ -318,7 +318,7 @@ def test_connection_of_incompatible_width_warns_and_uses_the_default():
 
 
 @pytest.mark.parametrize("mat, at_fault", [
-    (material(surface(shader_id="ND_standard_surface_surfaceshader")), SURF),
+    (material(surface(shader_id="arnold:standard_surface")), SURF),
     (material(surface(), surface=None), MAT),
 ], ids=["other-surface-shader", "no-surface"])
 def test_material_without_preview_surface_falls_back_to_display_color(mat, at_fault):
