@@ -79,8 +79,8 @@ def write_materialx_demo(demo_dir: str | os.PathLike[str]) -> Path:
     out = demo_dir / MATERIALX_SHOT_FILE
 
     def write(temp: str) -> None:
-        layer = Sdf.Layer.CreateNew(temp, args={"format": "usda"}) \
-            if temp.endswith(".usda") else Sdf.Layer.CreateNew(temp + ".usda")
+        # atomic_write's temporary name keeps the .usda suffix, in the same folder.
+        layer = Sdf.Layer.CreateNew(temp)
         layer.subLayerPaths.append(f"./{shot.name}")
         layer.comment = "The demo shot's looks as MaterialX networks (lightspeed.materialx_demo)."
         stage = Usd.Stage.Open(layer)
@@ -89,8 +89,6 @@ def write_materialx_demo(demo_dir: str | os.PathLike[str]) -> Path:
             if prim.IsA(UsdShade.Material):
                 _convert_material(UsdShade.Material(prim))
         layer.Save()
-        if layer.realPath != temp:
-            os.replace(layer.realPath, temp)
 
     atomic_write(str(out), write)
     return out

@@ -449,6 +449,10 @@ class UsdNetworkLowering:
 
     def _lower(self, node: Any) -> dict[str, Any]:
         definition = node_definition(node.shader_id)
+        for name in sorted(set(node.inputs) - {i.name for i in definition.inputs}):
+            self.ctx.diagnostics.warn(
+                "unknown-input", f"{node.path}.inputs:{name}",
+                f"{node.shader_id} has no input {name!r} (MaterialX {_version()}); ignored")
         inputs: dict[str, Any] = {}
         tokens: dict[str, str] = {}
         authored: set[str] = set()

@@ -264,3 +264,37 @@ def test_an_image_in_acescg_is_decoded_by_materialx_s_own_colour_transform(tmp_p
                               [-0.13026, 1.14080, -0.01055],
                               [-0.02400, -0.12897, 1.15297]])
     np.testing.assert_allclose(decoded("acescg"), ap1_to_rec709 @ raw, rtol=2e-4, atol=1e-5)
+
+
+def test_an_input_the_definition_does_not_have_is_named_and_ignored(tmp_path):
+    path = materialx_shot(tmp_path, with_document=False)
+    stage = Usd.Stage.Open(str(path))
+    surface = UsdShade.Shader.Get(stage, "/World/Looks/Floor/Surface")
+    surface.CreateInput("base_colour", Sdf.ValueTypeNames.Color3f).Set((1.0, 0.0, 0.0))
+    stage.GetRootLayer().Save()
+    diagnostics = Diagnostics()
+    scene = sync_stage(str(path), diagnostics=diagnostics)
+    lower_material(scene.materials["/World/Looks/Floor"], diagnostics)
+    [warning] = diagnostics.by_category("unknown-input")
+    assert warning.where == "/World/Looks/Floor/Surface.inputs:base_colour"
+    assert "ND_standard_surface_surfaceshader" in warning.message
+
+
+def test_the_materialx_demo_gives_every_look_a_network_that_lowers(tmp_path):
+    """The measurement stage of the README: every demo look as standard_surface
+    or open_pbr_surface on the mtlx context, lowered with no fallback."""
+    from lightspeed.demo_stage import build_demo_stage
+    from lightspeed.materialx_demo import OPEN_PBR_MATERIALS, write_materialx_demo
+
+    build_demo_stage(tmp_path)
+    diagnostics = Diagnostics()
+    scene = sync_stage(str(write_materialx_demo(tmp_path)), diagnostics=diagnostics)
+    looks = {path: m for path, m in scene.materials.items() if path.startswith("/World/Looks/")}
+    assert len(looks) == 10
+    for path, material in looks.items():
+        surface = material.nodes[material.surface.node].shader_id
+        expected = "open_pbr" if path.rsplit("/", 1)[-1] in OPEN_PBR_MATERIALS else "standard"
+        assert surface.startswith(f"ND_{expected}_surface"), (path, surface)
+        assert material.fallback_surface is not None  # the UsdPreviewSurface stays
+        lower_material(material, diagnostics)
+    assert fallback_warnings(diagnostics) == []
