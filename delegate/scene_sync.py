@@ -35,6 +35,7 @@ from pxr import Sdf, Usd, UsdGeom, UsdSkel
 from lightspeed.bake.scene import Material, Mesh, Primvar, RenderSettings, Scene, SkippedPrim
 from lightspeed.specialize.diagnostics import Diagnostics, InputError
 from lightspeed.specialize.materialx_frontend import (OBJECT_POSITION_PRIMVAR,
+                                                      OBJECT_TO_WORLD_PRIMVAR,
                                                       WORLD_POSITION_PRIMVAR)
 
 from . import implicit_gprims
@@ -613,7 +614,7 @@ class _SceneBuilder:
             normals = smooth_vertex_normals(world, topo)
         points = read_only(world)
         if any(_reads_materialx(part.material) for part in parts):
-            primvars = {**primvars, **_materialx_geometry(local, world, topo)}
+            primvars = {**primvars, **_materialx_geometry(local, world, topo, transforms)}
         for part in parts:
             self._emit(local, part, points, topo, normals, primvars, instance_of, link_path)
 
@@ -899,20 +900,26 @@ def _reads_materialx(material: Material | None) -> bool:
         node.shader_id.startswith("ND_") for node in material.nodes.values())
 
 
-def _materialx_geometry(local: _LocalGprim, world: np.ndarray,
-                        topo: Triangulation) -> dict[str, Primvar]:
+def _materialx_geometry(local: _LocalGprim, world: np.ndarray, topo: Triangulation,
+                        transforms: np.ndarray) -> dict[str, Primvar]:
     """The geometric properties MaterialX nodes read that a shading point does
     not carry (`materialx_frontend.GEOMETRY_PRIMVARS`): world- and
-    object-space position, per point, interpolated like any vertex primvar.
-    Object-space normals are not supplied: the front-end reads world-space
-    normals for them (exact for unrotated, unscaled objects)."""
+    object-space position, per point, interpolated like any vertex primvar,
+    and the object-to-world matrix as a constant primvar (one row, per
+    motion time).  Object-space normals are not supplied: the front-end reads
+    world-space normals for them (exact for unrotated, unscaled objects)."""
     def per_point(name: str, values: np.ndarray) -> Primvar:
         values = np.asarray(values, np.float32)
         values = values[0] if values.ndim == 3 and values.shape[0] == 1 else values
         return Primvar(name, "vertex", "point3f", read_only(values), topo.triangles)
 
-    found = {
+    matrices = np.asarray(transforms, np.float32).reshape(-1, 1, 16)
+    matrices = matrices[0] if all(np.array_equal(matrices[0], m) for m in matrices[1:]) \
+        else matrices
+    corners = np.zeros_like(topo.triangles)
+    return {
         WORLD_POSITION_PRIMVAR: per_point(WORLD_POSITION_PRIMVAR, world),
         OBJECT_POSITION_PRIMVAR: per_point(OBJECT_POSITION_PRIMVAR, local.points),
+        OBJECT_TO_WORLD_PRIMVAR: Primvar(OBJECT_TO_WORLD_PRIMVAR, "constant", "matrix4d",
+                                         read_only(matrices), corners),
     }
-    return found

@@ -45,7 +45,11 @@ MTLX_RENDER_CONTEXT = "mtlx"
 WORLD_POSITION_PRIMVAR = "__mx_Pworld"
 OBJECT_POSITION_PRIMVAR = "__mx_Pobject"
 OBJECT_NORMAL_PRIMVAR = "__mx_Nobject"
-GEOMETRY_PRIMVARS = (WORLD_POSITION_PRIMVAR, OBJECT_POSITION_PRIMVAR, OBJECT_NORMAL_PRIMVAR)
+# The prim's object-to-world matrix (row-major, row vectors: the IR's and
+# USD's convention), a constant primvar of 16 values.
+OBJECT_TO_WORLD_PRIMVAR = "__mx_object_to_world"
+GEOMETRY_PRIMVARS = (WORLD_POSITION_PRIMVAR, OBJECT_POSITION_PRIMVAR, OBJECT_NORMAL_PRIMVAR,
+                     OBJECT_TO_WORLD_PRIMVAR)
 
 # MaterialX default geometric properties (stdlib's geompropdefs).
 _GEOMPROPS = {
@@ -161,6 +165,12 @@ class MaterialGeometry:
 
     def primvar(self, name: str, type: IRType, fallback: Expr) -> Expr:
         return self.b.primvar(name, type, fallback)
+
+    def object_to_world(self) -> Expr:
+        """The shading point's prim transform (``p_world = transform_point(M,
+        p_object)``), identity where the sync supplied none."""
+        return self._once("mx_object_to_world", lambda: self.b.primvar(
+            OBJECT_TO_WORLD_PRIMVAR, ir.MATRIX, ir.Const(_IDENTITY, ir.MATRIX)))
 
     def view_direction(self, space: str) -> Expr:
         # MaterialX's view direction points from the eye to the surface: I.
@@ -549,6 +559,7 @@ def statically_opaque(opacity_program: ir.Program) -> bool:
 
 
 __all__ = ["MTLX_RENDER_CONTEXT", "GEOMETRY_PRIMVARS", "WORLD_POSITION_PRIMVAR",
+           "OBJECT_TO_WORLD_PRIMVAR",
            "OBJECT_POSITION_PRIMVAR", "OBJECT_NORMAL_PRIMVAR", "MaterialGeometry",
            "UsdNetworkLowering", "UnsupportedNode", "definition_support", "is_materialx_shader",
            "lower_node", "default_input", "lower_materialx_material", "unsupported_nodes",

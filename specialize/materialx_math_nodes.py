@@ -399,16 +399,9 @@ def _space_change(c: NodeCall) -> tuple[str, str] | None:
 def _object_to_world(c: NodeCall, direction: tuple[str, str]) -> Expr:
     """The matrix taking ``direction[0]`` space to ``direction[1]``: the
     context's ``object_to_world()`` (a row-major MATRIX, ``p_world =
-    transform_point(M, p_object)``) or its inverse.  A context without one
-    (the `LoweringContext` protocol does not declare it yet) gets the
-    identity, with a warning: MaterialX's shader with an identity
-    ``u_worldMatrix``, wrong for a prim that is moved."""
-    provider = getattr(c.ctx, "object_to_world", None)
-    if provider is None:
-        c.warn("materialx-space", f"{c.definition.category} from {direction[0]} to "
-               f"{direction[1]} space: the object-to-world matrix is not available here, "
-               "so the object transform is taken as the identity")
-        return Const(tuple(float(i == j) for i in range(4) for j in range(4)), MATRIX)
+    transform_point(M, p_object)``; a material's is its prim's transform) or
+    its inverse."""
+    provider = c.ctx.object_to_world
     m = provider()
     return m if direction == ("object", "world") else call("matrix_inverse", m)
 

@@ -97,7 +97,8 @@ def materialx_shot(directory: Path, *, with_document: bool = True,
     * ``/World/Looks/Floor``: standard_surface, base_color from an sRGB
       ``image`` through the default ``texcoord`` (UV0 = primvar st);
     * ``/World/Looks/Marble``: open_pbr_surface whose base colour mixes two
-      colours by a 3-octave ``fractal3d`` over object-space position, tinted
+      colours by a 3-octave ``fractal3d`` over world-space position (object
+      position through ``transformpoint``: the prim's matrix), tinted
       by an ``ifgreater`` that the material interface input
       ``inputs:tint_switch`` drives (above 0.5: red, else blue);
     * ``/World/Looks/Mtlx/Materials/Gold``: standard_surface gold, from the
@@ -120,8 +121,15 @@ def materialx_shot(directory: Path, *, with_document: bool = True,
     marble = UsdShade.Material.Define(stage, "/World/Looks/Marble")
     switch = marble.CreateInput("tint_switch", Sdf.ValueTypeNames.Float)
     switch.Set(1.0)
+    # The veins follow world space: object position through the prim's matrix.
+    position = mtlx_shader(stage, "/World/Looks/Marble/Position", "ND_position_vector3",
+                           space="object")
+    to_world = mtlx_shader(stage, "/World/Looks/Marble/ToWorld", "ND_transformpoint_vector3",
+                           **{"in": (position, "out")}, fromspace="object", tospace="world")
+    scaled = mtlx_shader(stage, "/World/Looks/Marble/Scaled", "ND_multiply_vector3FA",
+                         in1=(to_world, "out"), in2=3.0)
     noise = mtlx_shader(stage, "/World/Looks/Marble/Noise", "ND_fractal3d_float",
-                        octaves=3, amplitude=0.5)
+                        octaves=3, amplitude=0.5, position=(scaled, "out"))
     veins = mtlx_shader(stage, "/World/Looks/Marble/Veins", "ND_mix_color3",
                         fg=(0.92, 0.9, 0.85), bg=(0.25, 0.25, 0.3), mix=(noise, "out"))
     tint = mtlx_shader(stage, "/World/Looks/Marble/Tint", "ND_ifgreater_color3",
@@ -134,7 +142,8 @@ def materialx_shot(directory: Path, *, with_document: bool = True,
     mtlx_material(stage, "/World/Looks/Marble", marble_surface)
 
     add_quad(stage, "/World/Floor", 2.0, material=floor, st_scale=1.0)
-    add_sphere(stage, "/World/MarbleBall", (-0.8, 0.0, 0.6), 0.6, marble)
+    ball = add_sphere(stage, "/World/MarbleBall", (-0.8, 0.0, 0.6), 0.6, marble)
+    UsdGeom.Xformable(ball).AddRotateXYZOp().Set(Gf.Vec3f(20.0, 35.0, 0.0))
     if with_document:
         (directory / "looks.mtlx").write_text(MTLX_DOCUMENT)
         holder = stage.DefinePrim("/World/Looks/Mtlx/Materials")

@@ -298,3 +298,54 @@ def test_the_materialx_demo_gives_every_look_a_network_that_lowers(tmp_path):
         assert material.fallback_surface is not None  # the UsdPreviewSurface stays
         lower_material(material, diagnostics)
     assert fallback_warnings(diagnostics) == []
+
+
+def test_object_space_positions_transform_to_world_space_by_the_prims_matrix(tmp_path):
+    """transformpoint(position("object"), object -> world) is position("world"):
+    the sync gives MaterialX-bound gprims their object-to-world matrix (a
+    constant primvar, USD's row-vector convention) beside the two positions."""
+    import dataclasses
+
+    from pxr import Gf, UsdGeom
+
+    from lightspeed.specialize import ir
+    from lightspeed.specialize.interpreter import run_program
+    from lightspeed.specialize.ir_builder import ProgramBuilder
+    from lightspeed.specialize.materialx_frontend import (OBJECT_POSITION_PRIMVAR,
+                                                          OBJECT_TO_WORLD_PRIMVAR,
+                                                          WORLD_POSITION_PRIMVAR,
+                                                          MaterialGeometry, lower_node)
+    from lightspeed.specialize.materialx_library import node_definition
+    from lightspeed.specialize.shading_points import ShadingPoints, ShadingServices
+
+    from literal_primvars import LiteralPrimvars
+
+    path = materialx_shot(tmp_path, with_document=False)
+    stage = Usd.Stage.Open(str(path))
+    ball = UsdGeom.Xformable(stage.GetPrimAtPath("/World/MarbleBall"))
+    ball.AddRotateXYZOp(opSuffix="tilt").Set(Gf.Vec3f(30.0, 10.0, 50.0))
+    ball.AddScaleOp().Set(Gf.Vec3f(1.5, 0.7, 1.2))
+    stage.GetRootLayer().Save()
+    scene = sync_stage(str(path))
+    mesh = scene.mesh_by_path("/World/MarbleBall")
+    expected = np.asarray(ball.ComputeLocalToWorldTransform(Usd.TimeCode(1)), np.float32)
+    matrix = mesh.primvars[OBJECT_TO_WORLD_PRIMVAR].values.reshape(4, 4)
+    np.testing.assert_allclose(matrix, expected, rtol=1e-6, atol=1e-6)
+
+    b = ProgramBuilder("spaces", "surface")
+    ctx = MaterialGeometry(b, Diagnostics())
+    to_world = lower_node(ctx, node_definition("ND_transformpoint_vector3"),
+                          {"in": ctx.position("object")},
+                          {"fromspace": "object", "tospace": "world"})["out"]
+    b.output("Ci", ir.call("to_color", to_world - ctx.position("world")))
+    program = dataclasses.replace(b.build(), kind="dynamic")
+    rows = mesh.triangles[:, 0]
+    primvars = LiteralPrimvars(**{
+        OBJECT_POSITION_PRIMVAR: mesh.primvars[OBJECT_POSITION_PRIMVAR].values[rows],
+        WORLD_POSITION_PRIMVAR: mesh.primvars[WORLD_POSITION_PRIMVAR].values[rows],
+        OBJECT_TO_WORLD_PRIMVAR: np.repeat(matrix.reshape(1, 16), len(rows), axis=0)})
+    world = mesh.primvars[WORLD_POSITION_PRIMVAR].values[rows]
+    points = ShadingPoints(len(rows), {"P": world}, ShadingServices(), primvars)  # fallbacks
+    difference = run_program(program, points)["Ci"]
+    assert np.abs(mesh.primvars[WORLD_POSITION_PRIMVAR].values).max() > 0.5
+    np.testing.assert_allclose(difference, 0.0, atol=2e-6)
