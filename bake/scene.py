@@ -134,6 +134,13 @@ class ShaderNode:
     shader_id: str  # info:id, e.g. "UsdPreviewSurface"
     inputs: dict[str, ShaderInput]
 
+    def texture_inputs(self) -> list[ShaderInput]:
+        """The inputs naming a texture file to read: UsdUVTexture's ``file``,
+        every asset input of a MaterialX node (``image``'s ``file``...)."""
+        return [i for name, i in self.inputs.items() if i.connection is None and (
+            (self.shader_id == "UsdUVTexture" and name == "file")
+            or (self.shader_id.startswith("ND_") and i.type_name == "asset"))]
+
 
 @dataclass(frozen=True)
 class Material:

@@ -98,9 +98,7 @@ def scene_features(scene: Scene, settings: SamplingSettings, *,
             transparent.append(mesh.path)
         if material is not None:
             textures |= {str(i.value) for node in material.nodes.values()
-                         if node.shader_id == "UsdUVTexture"
-                         for name, i in node.inputs.items()
-                         if name == "file" and i.connection is None and i.value}
+                         for i in node.texture_inputs() if i.value}
     textures |= {str(light.param("texture:file")) for light in scene.lights
                  if light.type in ("rect", "dome") and light.param("texture:file")}
     casting = [light.path for light in scene.lights if light.param("shadow:enable", True)]
@@ -128,11 +126,13 @@ def _moves(samples: np.ndarray) -> bool:
 def may_be_transparent(mesh: Mesh, material: Material | None) -> bool:
     """Whether the mesh's surface can let light through (UsdPreviewSurface:
     ``opacity`` below 1, or below a cut-out ``opacityThreshold``, or driven by
-    a connection; without a usable material, Hydra's fallback reads
-    ``displayOpacity``)."""
+    a connection; a MaterialX network: unless its opacity folds to 1; without
+    a usable material, Hydra's fallback reads ``displayOpacity``)."""
     surface = None
     if material is not None and material.surface is not None:
         surface = material.nodes.get(material.surface.node)
+    if surface is not None and surface.shader_id.startswith("ND_"):
+        return not _materialx_opaque(material)
     if surface is None or surface.shader_id != "UsdPreviewSurface":
         opacity = mesh.primvars.get("displayOpacity")
         return opacity is not None and bool(np.any(np.asarray(opacity.values) < 1.0))
@@ -149,6 +149,30 @@ def may_be_transparent(mesh: Mesh, material: Material | None) -> bool:
     if opacity is None or threshold is None:
         return True
     return opacity < (threshold if threshold > 0 else 1.0)
+
+
+_OPAQUE: dict[int, tuple[Material, bool]] = {}  # id -> (the material, held; opaque)
+
+
+def _materialx_opaque(material: Material) -> bool:
+    """A MaterialX material's opacity is whatever its graph computes: opaque
+    when the lowered opacity program folds to 1 with the material's values
+    (`materialx_frontend.statically_opaque`), asked once per material."""
+    from lightspeed.specialize.diagnostics import Diagnostics
+    from lightspeed.specialize.usdshade_frontend import lower_material
+
+    known = _OPAQUE.get(id(material))
+    if known is not None and known[0] is material:
+        return known[1]
+    programs = lower_material(material, Diagnostics())  # its warnings are the bake's to give
+    if programs.path != material.path:  # fell back to the displayColor material
+        opaque = False
+    else:
+        opaque = programs.opaque
+    if len(_OPAQUE) > 256:
+        _OPAQUE.clear()
+    _OPAQUE[id(material)] = (material, opaque)
+    return opaque
 
 
 def bake_record(context: "BakeContext") -> dict[str, Any]:

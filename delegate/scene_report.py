@@ -131,10 +131,10 @@ def texture_files(scene: Scene) -> list[dict[str, Any]]:
     named_by: dict[str, list[str]] = {}
     for material in scene.materials.values():
         for node in material.nodes.values():
-            file = node.inputs.get("file") if node.shader_id == "UsdUVTexture" else None
-            if file is not None and isinstance(file.value, str) and file.value:
-                named_by.setdefault(file.value, []).append(
-                    file.param_path or f"{node.path}.inputs:file")
+            for file in node.texture_inputs():
+                if isinstance(file.value, str) and file.value:
+                    named_by.setdefault(file.value, []).append(
+                        file.param_path or f"{node.path}.inputs:{file.name}")
     for light in scene.lights:
         file = light.param(_LIGHT_TEXTURE)
         if isinstance(file, str) and file:

@@ -133,14 +133,7 @@ def exclude_definitions(reason: str, *names: str) -> None:
 def load_implementations() -> dict[str, NodeImplementation]:
     """Import the category modules (they register on import) and return the
     registry."""
-    import importlib
-
-    for module in ("materialx_math_nodes", "materialx_pattern_nodes", "materialx_closures"):
-        try:
-            importlib.import_module(f"{__package__}.{module}")
-        except ModuleNotFoundError as exc:  # a category module not written yet
-            if not exc.name.endswith(module):
-                raise
+    from . import materialx_closures, materialx_math_nodes, materialx_pattern_nodes  # noqa: F401
 
     return NODE_IMPLEMENTATIONS
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -349,3 +350,25 @@ def test_object_space_positions_transform_to_world_space_by_the_prims_matrix(tmp
     difference = run_program(program, points)["Ci"]
     assert np.abs(mesh.primvars[WORLD_POSITION_PRIMVAR].values).max() > 0.5
     np.testing.assert_allclose(difference, 0.0, atol=2e-6)
+
+
+def test_the_scene_report_sees_materialx_textures_and_opacity(tmp_path):
+    """What the bake reports a scene requires reads MaterialX networks too: the
+    floor's image is a texture, and a standard_surface's opacity below 1
+    makes its mesh transparent while the opaque looks stay opaque."""
+    from lightspeed.bake.scene_requirements import may_be_transparent
+    from lightspeed.delegate.scene_report import texture_files
+
+    path = materialx_shot(tmp_path, with_document=False)
+    stage = Usd.Stage.Open(str(path))
+    floor = UsdShade.Shader.Get(stage, "/World/Looks/Floor/Surface")
+    stage.GetRootLayer().Save()
+    scene = sync_stage(str(path))
+    assert [Path(t["file"]).name for t in texture_files(scene)] == ["checker.png"]
+    for mesh in scene.meshes:
+        assert not may_be_transparent(mesh, scene.materials[mesh.material_path]), mesh.path
+    floor.CreateInput("opacity", Sdf.ValueTypeNames.Color3f).Set((0.5, 0.5, 0.5))
+    stage.GetRootLayer().Save()
+    scene = sync_stage(str(path))
+    ground = scene.mesh_by_path("/World/Floor")
+    assert may_be_transparent(ground, scene.materials[ground.material_path])
