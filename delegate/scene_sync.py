@@ -906,8 +906,8 @@ def _materialx_geometry(local: _LocalGprim, world: np.ndarray, topo: Triangulati
     not carry (`materialx_frontend.GEOMETRY_PRIMVARS`): world- and
     object-space position, per point, interpolated like any vertex primvar,
     and the object-to-world matrix as a constant primvar (one row, per
-    motion time).  Object-space normals are not supplied: the front-end reads
-    world-space normals for them (exact for unrotated, unscaled objects)."""
+    motion time), from which the front-end also takes normals, tangents and
+    view directions back to object space."""
     def per_point(name: str, values: np.ndarray) -> Primvar:
         values = np.asarray(values, np.float32)
         values = values[0] if values.ndim == 3 and values.shape[0] == 1 else values

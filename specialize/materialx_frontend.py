@@ -44,12 +44,10 @@ MTLX_RENDER_CONTEXT = "mtlx"
 # global: the scene sync provides them as primvars of these names.
 WORLD_POSITION_PRIMVAR = "__mx_Pworld"
 OBJECT_POSITION_PRIMVAR = "__mx_Pobject"
-OBJECT_NORMAL_PRIMVAR = "__mx_Nobject"
 # The prim's object-to-world matrix (row-major, row vectors: the IR's and
 # USD's convention), a constant primvar of 16 values.
 OBJECT_TO_WORLD_PRIMVAR = "__mx_object_to_world"
-GEOMETRY_PRIMVARS = (WORLD_POSITION_PRIMVAR, OBJECT_POSITION_PRIMVAR, OBJECT_NORMAL_PRIMVAR,
-                     OBJECT_TO_WORLD_PRIMVAR)
+GEOMETRY_PRIMVARS = (WORLD_POSITION_PRIMVAR, OBJECT_POSITION_PRIMVAR, OBJECT_TO_WORLD_PRIMVAR)
 
 # MaterialX default geometric properties (stdlib's geompropdefs).
 _GEOMPROPS = {
@@ -103,9 +101,11 @@ class MaterialGeometry:
     """The `LoweringContext` of a material program: MaterialX's geometric
     properties read from the shading point (globals and primvars).
 
-    World-space position and object-space position and normal are primvars
-    the scene sync supplies (`GEOMETRY_PRIMVARS`); the shading point's own
-    ``P`` is camera-relative, which a noise over position must not see.
+    World- and object-space position and the prim's object-to-world matrix
+    are primvars the scene sync supplies (`GEOMETRY_PRIMVARS`); the shading
+    point's own ``P`` is camera-relative, which a noise over position must
+    not see.  Object-space normals, tangents and view directions are the
+    world-space ones taken back through that matrix.
     Tangents come from the ``st`` parameterisation (the derivative of P along
     s), made orthogonal to N, as MaterialX's generated code builds them from
     texture-coordinate derivatives when a mesh has no tangents.
@@ -135,11 +135,22 @@ class MaterialGeometry:
     def normal(self, space: str) -> Expr:
         world = lambda: call("to_vector", normalize(self.b.global_("N")))
         if _space(space) == "object":
-            return self._once("mx_Nobject", lambda: call("to_vector", normalize(
-                self.b.primvar(OBJECT_NORMAL_PRIMVAR, ir.NORMAL, self.b.global_("N")))))
+            # Back through the prim's matrix: normals go by the inverse
+            # transpose, so the inverse's inverse transpose undoes it.
+            return self._once("mx_Nobject", lambda: call("to_vector", normalize(call(
+                "transform_normal", self._world_to_object(),
+                call("to_normal", self.normal("world"))))))
         return self._once("mx_Nworld", world)
 
+    def _world_to_object(self) -> Expr:
+        return self._once("mx_world_to_object",
+                          lambda: call("matrix_inverse", self.object_to_world()))
+
     def tangent(self, space: str) -> Expr:
+        if _space(space) == "object":
+            return self._once("mx_Tobject", lambda: call("to_vector", normalize(call(
+                "transform_vector", self._world_to_object(), self.tangent("world")))))
+
         def build() -> Expr:
             n = self.normal(space)
             dp_ds = call("to_vector", call("surface_tangent", "st", ir.Const(0, ir.INT)))
@@ -174,7 +185,13 @@ class MaterialGeometry:
 
     def view_direction(self, space: str) -> Expr:
         # MaterialX's view direction points from the eye to the surface: I.
-        return call("to_vector", self.b.global_("I"))
+        # Its object-space one is what its GLSL computes: the world vector
+        # through the world matrix's inverse transpose.
+        world = call("to_vector", self.b.global_("I"))
+        if _space(space) == "object":
+            return self._once("mx_Vobject", lambda: call("to_vector", normalize(call(
+                "transform_normal", self.object_to_world(), call("to_normal", world)))))
+        return world
 
     def time(self) -> Expr:
         return self.b.global_("time")
@@ -560,7 +577,7 @@ def statically_opaque(opacity_program: ir.Program) -> bool:
 
 __all__ = ["MTLX_RENDER_CONTEXT", "GEOMETRY_PRIMVARS", "WORLD_POSITION_PRIMVAR",
            "OBJECT_TO_WORLD_PRIMVAR",
-           "OBJECT_POSITION_PRIMVAR", "OBJECT_NORMAL_PRIMVAR", "MaterialGeometry",
+           "OBJECT_POSITION_PRIMVAR", "MaterialGeometry",
            "UsdNetworkLowering", "UnsupportedNode", "definition_support", "is_materialx_shader",
            "lower_node", "default_input", "lower_materialx_material", "unsupported_nodes",
            "statically_opaque", "coerce", "constant", "geometric_default"]

@@ -372,3 +372,43 @@ def test_the_scene_report_sees_materialx_textures_and_opacity(tmp_path):
     scene = sync_stage(str(path))
     ground = scene.mesh_by_path("/World/Floor")
     assert may_be_transparent(ground, scene.materials[ground.material_path])
+
+
+def test_the_object_space_normal_of_a_moved_sphere_is_its_object_space_radius(tmp_path):
+    """An independent oracle for normal("object"): on a UsdGeom.Sphere centred
+    at its origin the object-space normal is the object-space position made
+    unit, however the prim is rotated and scaled in the world."""
+    import dataclasses
+
+    from pxr import Gf, UsdGeom
+
+    from lightspeed.specialize import ir
+    from lightspeed.specialize.interpreter import run_program
+    from lightspeed.specialize.ir_builder import ProgramBuilder, normalize
+    from lightspeed.specialize.materialx_frontend import (OBJECT_POSITION_PRIMVAR,
+                                                          OBJECT_TO_WORLD_PRIMVAR,
+                                                          MaterialGeometry)
+    from lightspeed.specialize.shading_points import ShadingPoints, ShadingServices
+
+    from literal_primvars import LiteralPrimvars
+
+    path = materialx_shot(tmp_path, with_document=False)
+    stage = Usd.Stage.Open(str(path))
+    ball = UsdGeom.Xformable(stage.GetPrimAtPath("/World/MarbleBall"))
+    ball.AddScaleOp().Set(Gf.Vec3f(1.6, 0.6, 1.1))  # non-uniform: normals are not positions
+    stage.GetRootLayer().Save()
+    mesh = sync_stage(str(path)).mesh_by_path("/World/MarbleBall")
+    corner_normals = mesh.normals.values[mesh.normals.corner_index[:, 0]]
+    rows = mesh.triangles[:, 0]
+    b = ProgramBuilder("normals", "surface")
+    ctx = MaterialGeometry(b, Diagnostics())
+    b.output("Ci", ir.call("to_color", ctx.normal("object")
+                           - normalize(ir.call("to_vector", ctx.position("object")))))
+    program = dataclasses.replace(b.build(), kind="dynamic")
+    matrix = mesh.primvars[OBJECT_TO_WORLD_PRIMVAR].values.reshape(1, 16)
+    primvars = LiteralPrimvars(**{
+        OBJECT_POSITION_PRIMVAR: mesh.primvars[OBJECT_POSITION_PRIMVAR].values[rows],
+        OBJECT_TO_WORLD_PRIMVAR: np.repeat(matrix, len(rows), axis=0)})
+    points = ShadingPoints(len(rows), {"N": corner_normals, "P": mesh.points[0][rows]},
+                           ShadingServices(), primvars)
+    np.testing.assert_allclose(run_program(program, points)["Ci"], 0.0, atol=1e-5)
