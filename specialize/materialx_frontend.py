@@ -231,15 +231,15 @@ def coerce(value: Any, t: IRType | None) -> Any:
         return call("to_int", value) if src.kind == "float" else value
     if src.kind in ("int", "bool") and src.width == 1:
         value = call("select", value, 1.0, 0.0) if src.kind == "bool" else call("to_float", value)
-    from .usdshade_frontend import _coerce
+    from .usdshade_frontend import coerce_connection
 
-    coerced = _coerce(value, t)
+    coerced = coerce_connection(value, t)
     return coerced if coerced is not None else value
 
 
 def constant(value: Any, t: IRType) -> Expr:
     """A library constant of type ``t``."""
-    from .usdshade_frontend import _convert_value
+    from .usdshade_frontend import parameter_value
 
     if t == ir.BOOL:
         return ir.Const(bool(value), ir.BOOL)
@@ -250,7 +250,7 @@ def constant(value: Any, t: IRType) -> Expr:
         if len(flat) == 9:  # a matrix33 (materialx_library.VALUE_TYPES)
             flat = embed_matrix33(flat)
         return ir.Const(flat if len(flat) == 16 else _IDENTITY, ir.MATRIX)
-    return ir.Const(_convert_value(value, t, "MaterialX library"), t)
+    return ir.Const(parameter_value(value, t, "MaterialX library"), t)
 
 
 _IDENTITY = tuple(float(i == j) for i in range(4) for j in range(4))
@@ -459,11 +459,11 @@ class UsdNetworkLowering:
     front-end's parameter rules, so globs and edits name the same paths)."""
 
     def __init__(self, material: Any, ctx: MaterialGeometry):
-        from .usdshade_frontend import _NetworkLowering
+        from .usdshade_frontend import NetworkLowering
 
         self.material = material
         self.ctx = ctx
-        self.params = _NetworkLowering(material, ctx.b, ctx.diagnostics)
+        self.params = NetworkLowering(material, ctx.b, ctx.diagnostics)
         self.outputs: dict[str, dict[str, Any]] = {}
 
     def output(self, path: str, name: str) -> Any:
@@ -532,7 +532,7 @@ class UsdNetworkLowering:
         embedded = embed_matrix33(flat) if len(flat) == 9 else flat
         path = usd_input.param_path if usd_input is not None and usd_input.param_path \
             else f"{node.path}.inputs:{name}"
-        return self.ctx.b.param(self.params._uniform_name(node, name, path), ir.MATRIX,
+        return self.ctx.b.param(self.params.uniform_name(node, name, path), ir.MATRIX,
                                 embedded, path)
 
 

@@ -95,7 +95,7 @@ def lower_material(material: Any, diagnostics: Diagnostics | None = None) -> Mat
     unsupported: set[str] = set()
     for kind in ("surface", "opacity"):
         b = ProgramBuilder(f"{material.path}:{kind}", kind, source=material.path)
-        lowering = _NetworkLowering(material, b, diagnostics)
+        lowering = NetworkLowering(material, b, diagnostics)
         inputs = {name: lowering.input_expr(node, name, t, default)
                   for name, (t, default) in PREVIEW_SURFACE_INPUTS.items()}
         mode = lowering.token(node, "opacityMode", PREVIEW_SURFACE_TOKENS["opacityMode"],
@@ -147,8 +147,12 @@ def _statically_opaque(node: Any) -> bool:
     return opacity >= threshold if threshold > 0 else opacity >= 1.0
 
 
-class _NetworkLowering:
-    """Turns the nodes reachable from one surface into IR for one builder."""
+class NetworkLowering:
+    """Turns the nodes reachable from one surface into IR for one builder.
+
+    Its parameter rules - an input's `Param` named by the attribute that
+    holds its value, one GLSL-safe uniform name per path - are shared with
+    the MaterialX front-end, so globs and edits name the same paths there."""
 
     def __init__(self, material: Any, builder: ProgramBuilder, diagnostics: Diagnostics):
         self.material = material
@@ -165,7 +169,7 @@ class _NetworkLowering:
         if inp is not None and inp.connection is not None:
             upstream = self.connected_output(inp.connection, f"{node.path}.inputs:{name}")
             if upstream is not None:
-                coerced = _coerce(upstream, t)
+                coerced = coerce_connection(upstream, t)
                 if coerced is not None:
                     return coerced
                 self.diag.warn("type-mismatch", f"{node.path}.inputs:{name}",
@@ -175,8 +179,8 @@ class _NetworkLowering:
         else:
             value = default if inp is None or inp.value is None else inp.value
         path = inp.param_path if inp is not None and inp.param_path else f"{node.path}.inputs:{name}"
-        return self.b.param(self._uniform_name(node, name, path), t,
-                            _convert_value(value, t, path), path)
+        return self.b.param(self.uniform_name(node, name, path), t,
+                            parameter_value(value, t, path), path)
 
     def token(self, node: Any, name: str, default: str,
               allowed: tuple[str, ...] | None = None) -> str:
@@ -282,7 +286,7 @@ class _NetworkLowering:
                            "displacement is not supported and is ignored")
 
     # --------------------------------------------------------------- names
-    def _uniform_name(self, node: Any, name: str, path: str) -> str:
+    def uniform_name(self, node: Any, name: str, path: str) -> str:
         """A GLSL-safe parameter name, unique per attribute path (two paths
         that sanitize alike get a numeric suffix)."""
         if path in self._names:
@@ -339,7 +343,7 @@ def connection_cycle_error(material_path: str, cycle: list[str]) -> InputError:
                       where=material_path)
 
 
-def _coerce(expr: Expr, t: IRType) -> Expr | None:
+def coerce_connection(expr: Expr, t: IRType) -> Expr | None:
     """UsdShade connection rules between our value types."""
     src = expr.type
     if src.width == t.width:
@@ -365,7 +369,7 @@ def _coerce(expr: Expr, t: IRType) -> Expr | None:
     return None
 
 
-def _convert_value(value: Any, t: IRType, where: str) -> Any:
+def parameter_value(value: Any, t: IRType, where: str) -> Any:
     """Plain USD values to parameter values of type ``t`` (finite only)."""
     if t.kind == "string":
         return str(value)
@@ -384,5 +388,6 @@ def _convert_value(value: Any, t: IRType, where: str) -> Any:
     return float(array[0]) if t.width == 1 else tuple(float(v) for v in array)
 
 
-__all__ = ["MaterialPrograms", "lower_material", "fallback_material_programs",
+__all__ = ["MaterialPrograms", "NetworkLowering", "lower_material", "fallback_material_programs",
+           "coerce_connection", "parameter_value",
            "connection_cycle", "connection_cycle_error", "FALLBACK_MATERIAL_PATH"]
