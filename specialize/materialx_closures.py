@@ -1251,6 +1251,9 @@ class GeneralizedSchlickEDF(EDF):
 
 
 class MixEDF(EDF):
+    """``mix`` of two EDFs: ``mix(bg, fg, weight)`` of their emission (an
+    absent side emits nothing)."""
+
     def __init__(self, fg: Any, bg: Any, weight: Value):
         self.fg, self.bg, self.weight = fg, bg, weight
 
@@ -1263,6 +1266,8 @@ class MixEDF(EDF):
 
 
 class AddEDF(EDF):
+    """``add`` of two EDFs: the sum of their emission."""
+
     def __init__(self, a: Any, b: Any):
         self.a, self.b = a, b
 

@@ -424,6 +424,9 @@ def _lower_graph_node(ctx: Any, node: Any, outer: NodeDefinition, outer_inputs: 
 
 @dataclass(frozen=True)
 class UnsupportedNode:
+    """A shader prim of a MaterialX network that cannot be lowered, and why
+    (the definition, or the inner node of its graph, that is missing)."""
+
     path: str
     shader_id: str
     reason: str
