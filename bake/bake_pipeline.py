@@ -43,7 +43,7 @@ from .indirect_framebuffer import CulledSamples, build_indirect_framebuffer
 from .input_hashes import content_hash
 from .memory_estimate import check_bake_memory
 from .ray_tracer import RayTracer
-from .reference_render import _install_shadow_queries
+from .reference_render import install_shadow_queries
 from .scene import Scene
 from .scene_requirements import RECORD_KEY, bake_record
 from .shading_samples import ShadingSamples, group_shading_samples, reference_bucket
@@ -149,7 +149,7 @@ def bake_shot(scene: Scene, settings: BakeSettings = BakeSettings(),
         # Ray-cast queries on a copy: the programs run later on the bake's
         # own services (the CPU preview) stay unshadowed, as documented.
         tracing = replace(services)
-        _install_shadow_queries(tracing, scene, tracer, shading)
+        install_shadow_queries(tracing, scene, tracer, shading)
         for material in material_bakes:
             material.block.dome_visibility = _dome_visibility(material, hits, shading,
                                                               tracing, domes[0])

@@ -96,7 +96,7 @@ def render_reference(scene: Scene, settings: ReferenceSettings = ReferenceSettin
     origin, tracer, services, shading = setup.origin, setup.tracer, setup.services, setup.shading
     light_programs, lights = setup.light_programs, setup.lights
     if settings.shadows:
-        _install_shadow_queries(services, scene, tracer, shading)
+        install_shadow_queries(services, scene, tracer, shading)
     timings["setup"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
@@ -163,7 +163,7 @@ def _peak_memory_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _install_shadow_queries(services: ShadingServices, scene: Scene, tracer: RayTracer,
+def install_shadow_queries(services: ShadingServices, scene: Scene, tracer: RayTracer,
                             shading: HitShading) -> None:
     """Ray-traced shadows with shadow linking and transparent occluders."""
     casts = [light.shadow_link[tracer.prim_ids] if len(tracer.prim_ids) else np.zeros(0, bool)

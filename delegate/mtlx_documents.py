@@ -616,7 +616,6 @@ def error_site(error: Any) -> str:
     return match.group(1) if match else site
 
 
-__all__ = ["MATERIALS_PATH", "SDF_VALUE_TYPES", "Substitution", "read_document", "translate_document",
-           "substitute_mtlx_documents", "report_substitutions", "substitutions",
-           "is_substituted", "is_mtlx",
-           "first_asset", "error_site"]
+__all__ = ["MATERIALS_PATH", "SDF_VALUE_TYPES", "Substitution", "read_document",
+           "translate_document", "substitute_mtlx_documents", "report_substitutions",
+           "substitutions", "is_substituted", "is_mtlx", "first_asset", "error_site"]

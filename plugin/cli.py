@@ -32,38 +32,15 @@ import math
 import os
 import sys
 import time
-from typing import Any, Sequence
+from typing import Sequence
 
 from lightspeed.command_checks import is_time_code
+from lightspeed.command_options import (Progress, json_default, parse_positive_float,
+                                        parse_positive_int, parse_resolution)
 from lightspeed.specialize.diagnostics import Diagnostics, LightspeedError
 
 DEFAULT_SAMPLES = 4
 DEMO_SAMPLES = 2
-
-
-class Progress:
-    """A one-line progress bar on stderr, only for interactive terminals."""
-
-    def __init__(self, enabled: bool):
-        self.enabled = enabled and sys.stderr.isatty()
-        self._last = ""
-
-    def __call__(self, phase: str, fraction: float) -> None:
-        if not self.enabled:
-            return
-        width = 30
-        filled = int(round(width * max(0.0, min(1.0, fraction))))
-        line = f"\r{phase:<11} [{'#' * filled}{'.' * (width - filled)}] {fraction * 100:5.1f}%"
-        if line != self._last:
-            sys.stderr.write(line)
-            sys.stderr.flush()
-            self._last = line
-
-    def done(self) -> None:
-        if self.enabled and self._last:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
-            self._last = ""
 
 
 class CommandLineError(LightspeedError):
@@ -86,36 +63,6 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str):  # type: ignore[override]
         raise CommandLineError(message, self.prog)
-
-
-def _resolution(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WxH, e.g. 640x360, not {text!r}") from None
-    if w <= 0 or h <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive width and height, not {text!r}")
-    return w, h
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, not {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, not {text!r}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, not {text!r}") from None
-    if not (value > 0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"expected a positive finite number, not {text!r}")
-    return value
 
 
 def _finite_float(text: str) -> float:
@@ -146,11 +93,11 @@ def _seed(text: str) -> int:
 
 
 def _int_list(text: str) -> list[int]:
-    return [_positive_int(v) for v in text.split(",")]
+    return [parse_positive_int(v) for v in text.split(",")]
 
 
 def _float_list(text: str) -> list[float]:
-    return [_positive_float(v) for v in text.split(",")]
+    return [parse_positive_float(v) for v in text.split(",")]
 
 
 def _add_render_options(p: argparse.ArgumentParser, default_samples: int) -> None:
@@ -169,17 +116,18 @@ def _add_sampling_options(p: argparse.ArgumentParser, default_samples: int) -> N
     _add_default_lights_option(p)
     p.add_argument("--frame", type=_finite_float,
                    help="time code to render (default: the stage's start)")
-    p.add_argument("--res", type=_resolution, help="resolution WxH (default: the render settings')")
-    p.add_argument("--samples", type=_positive_int, default=default_samples,
+    p.add_argument("--res", type=parse_resolution,
+                   help="resolution WxH (default: the render settings')")
+    p.add_argument("--samples", type=parse_positive_int, default=default_samples,
                    help=f"S: S x S visibility samples per pixel (default {default_samples})")
     p.add_argument("--seed", type=_seed, default=0, help="sampling seed (default 0)")
-    p.add_argument("--light-samples", type=_positive_int, default=4,
+    p.add_argument("--light-samples", type=parse_positive_int, default=4,
                    help="samples per area/dome light per shading point (default 4)")
-    p.add_argument("--motion-samples", type=_positive_int,
+    p.add_argument("--motion-samples", type=parse_positive_int,
                    help="motion times across the shutter (default: min(S*S, 32))")
     p.add_argument("--filter", choices=("box", "triangle", "gaussian"), default="gaussian",
                    help="pixel filter (default gaussian)")
-    p.add_argument("--filter-width", type=_positive_float, default=2.0,
+    p.add_argument("--filter-width", type=parse_positive_float, default=2.0,
                    help="pixel filter width in pixels (default 2)")
     p.add_argument("--material-purpose", choices=("full", "preview"), default="full",
                    help="material binding purpose (default full)")
@@ -199,7 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("stage", help="USD stage file")
     info.add_argument("--camera", help="camera prim path (default as for render)")
     info.add_argument("--frame", type=_finite_float)
-    info.add_argument("--res", type=_resolution, help="resolution WxH (default: the render "
+    info.add_argument("--res", type=parse_resolution, help="resolution WxH (default: the render "
                                                       "settings')")
     _add_default_lights_option(info)
     info.add_argument("--material-purpose", choices=("full", "preview"), default="full")
@@ -231,10 +179,10 @@ def build_parser() -> argparse.ArgumentParser:
                       help="only this material (repeatable; default: every material in use)")
     spec.add_argument("--camera", help="camera prim (default as for render)")
     _add_default_lights_option(spec)
-    spec.add_argument("--light-samples", type=_positive_int, default=4,
+    spec.add_argument("--light-samples", type=parse_positive_int, default=4,
                       help="samples per area/dome light compiled into the shaders (default 4)")
     spec.add_argument("--out", help="directory for the GLSL (default: <stage name>.glsl here)")
-    spec.add_argument("--measure", type=_positive_int, metavar="SAMPLES",
+    spec.add_argument("--measure", type=parse_positive_int, metavar="SAMPLES",
                       help="also compile every shader on this machine's OpenGL and time "
                            "shading SAMPLES synthetic shading samples per light")
     spec.add_argument("--json", action="store_true", help="print one JSON object")
@@ -243,7 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
                                        "framebuffers and shadow geometry beside the stage")
     bake.add_argument("stage", help="USD stage file")
     _add_sampling_options(bake, DEFAULT_SAMPLES)
-    bake.add_argument("--shading-rate", type=_positive_float, default=1.0, metavar="R",
+    bake.add_argument("--shading-rate", type=parse_positive_float, default=1.0, metavar="R",
                       help="side of a shading cell in pixels (default 1; at or below 1/S every "
                            "hit is shaded: per-sample shading)")
     bake.add_argument("--edit", action="append", default=[], metavar="GLOB",
@@ -263,7 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
                                              "material edits, write the image")
     preview.add_argument("stage", help="USD stage file")
     _add_sampling_options(preview, DEFAULT_SAMPLES)
-    preview.add_argument("--shading-rate", type=_positive_float, default=1.0, metavar="R",
+    preview.add_argument("--shading-rate", type=parse_positive_float, default=1.0, metavar="R",
                          help="shading rate of the bake to use (default 1)")
     preview.add_argument("--edit", action="append", default=[], metavar="GLOB",
                          help="editable material parameters of the bake (repeatable)")
@@ -289,9 +237,9 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--camera", help="camera prim path (default: the render settings' or "
                                        "the first camera)")
     _add_default_lights_option(view)
-    view.add_argument("--res", type=_resolution, metavar="WxH",
+    view.add_argument("--res", type=parse_resolution, metavar="WxH",
                       help="preview resolution (default: the stage's render settings)")
-    view.add_argument("--samples", type=_positive_int, default=2, metavar="S",
+    view.add_argument("--samples", type=parse_positive_int, default=2, metavar="S",
                       help="S x S samples per pixel of the bake (default 2)")
     view.add_argument("--json", action="store_true", help="print one JSON object on exit")
 
@@ -310,7 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--out", default="lightspeed-bench",
                        help="directory for the demo shot, the bakes and the reference renders "
                             "(default ./lightspeed-bench)")
-    bench.add_argument("--res", type=_resolution, metavar="WxH",
+    bench.add_argument("--res", type=parse_resolution, metavar="WxH",
                        help="resolution (default: the stage's render settings; the demo "
                             "shot at 320x180)")
     bench.add_argument("--samples", type=_int_list, default=None, metavar="S[,S...]",
@@ -319,13 +267,13 @@ def build_parser() -> argparse.ArgumentParser:
                        help="shading rates to try (default 0.25,1,2)")
     bench.add_argument("--shadow-map", type=_int_list, default=None, metavar="N[,N...]",
                        help="cube-face shadow map sizes to try (default 256,1024)")
-    bench.add_argument("--edits", type=_positive_int, default=5,
+    bench.add_argument("--edits", type=parse_positive_int, default=5,
                        help="one-light edits timed per setting (default 5)")
     bench.add_argument("--light", help="the light whose intensity is edited (default: the "
                                        "stage's first light)")
-    bench.add_argument("--lights", type=_positive_int, default=16,
+    bench.add_argument("--lights", type=parse_positive_int, default=16,
                        help="lights in the edit-cost-with-N-lights ratio (default 16)")
-    bench.add_argument("--drift-edits", type=_positive_int, default=2000, metavar="N",
+    bench.add_argument("--drift-edits", type=parse_positive_int, default=2000, metavar="N",
                        help="random edits, intensities 1e-6..1e6, in the light cache's drift "
                             "measurement (default 2000)")
     bench.add_argument("--plot", metavar="FILE.png",
@@ -382,7 +330,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(note)
     if args.json:
         print(json.dumps({"ok": True, "seconds": round(time.perf_counter() - start, 3), **result},
-                         default=_json_default))
+                         default=json_default))
     else:
         if text:
             print(text)
@@ -431,16 +379,22 @@ def _fail(prog: str, json_mode: bool, message: str, start: float) -> int:
     return 1
 
 
-def _json_default(value: Any):
-    try:
-        import numpy as np
-        if isinstance(value, np.generic):
-            return value.item()
-        if isinstance(value, np.ndarray):
-            return value.tolist()
-    except ImportError:  # pragma: no cover
-        pass
-    return str(value)
+
+
+
+def cmd_info(args, diagnostics: Diagnostics, progress: Progress) -> dict:
+    from lightspeed.delegate.scene_report import format_scene_report, scene_report
+    from lightspeed.delegate.scene_sync import sync_stage
+
+    shot = open_shot_defaults(args, diagnostics)
+    shot.save(diagnostics)
+    scene = sync_stage(shot.stage, frame=args.frame, camera_path=shot.camera_path,
+                       resolution=args.res, material_purpose=args.material_purpose,
+                       diagnostics=diagnostics)
+    report = scene_report(scene)
+    if args.json:
+        return {"scene": report}
+    return {"_text": format_scene_report(report)}
 
 
 # ----------------------------------------------------------------- commands
@@ -468,22 +422,7 @@ def open_shot_defaults(args, diagnostics: Diagnostics, stage_path: str | None = 
     return shot
 
 
-def cmd_info(args, diagnostics: Diagnostics, progress: Progress) -> dict:
-    from lightspeed.delegate.scene_report import format_scene_report, scene_report
-    from lightspeed.delegate.scene_sync import sync_stage
-
-    shot = open_shot_defaults(args, diagnostics)
-    shot.save(diagnostics)
-    scene = sync_stage(shot.stage, frame=args.frame, camera_path=shot.camera_path,
-                       resolution=args.res, material_purpose=args.material_purpose,
-                       diagnostics=diagnostics)
-    report = scene_report(scene)
-    if args.json:
-        return {"scene": report}
-    return {"_text": format_scene_report(report)}
-
-
-def _sync_shot(stage_path: str, args, diagnostics: Diagnostics, progress: Progress):
+def sync_shot(stage_path: str, args, diagnostics: Diagnostics, progress: Progress):
     """The stage as a shot for the sampling options (render and bake), with
     its lighting layer and the defaults a stage without a camera or lights
     gets (`open_shot_defaults`)."""
@@ -537,7 +476,7 @@ def _render_stage(stage_path: str, args, diagnostics: Diagnostics, progress: Pro
     from lightspeed.bake.image_output import write_display_png, write_exr
     from lightspeed.bake.reference_render import render_reference
 
-    scene = _sync_shot(stage_path, args, diagnostics, progress)
+    scene = sync_shot(stage_path, args, diagnostics, progress)
     settings = reference_settings(args, shadows=not args.no_shadows)
     result = render_reference(scene, settings, diagnostics, progress)
     progress("writing", 0.0)
@@ -576,7 +515,7 @@ def cmd_demo(args, diagnostics: Diagnostics, progress: Progress) -> dict:
                                                 scripted_session)
 
         args.stage, args.shading_rate = str(shot), 1.0
-        session, report = open_preview(args, diagnostics, progress, _sync_shot, DEMO_EDITABLE)
+        session, report = open_preview(args, diagnostics, progress, sync_shot, DEMO_EDITABLE)
         with session:
             report.update(scripted_session(session, args.out, args, diagnostics))
         report["reference_seconds"] = result.get("stats", {}).get("seconds")
@@ -589,7 +528,7 @@ def cmd_demo(args, diagnostics: Diagnostics, progress: Progress) -> dict:
 def cmd_preview(args, diagnostics: Diagnostics, progress: Progress) -> dict:
     from lightspeed.preview_command import cmd_preview as run_preview
 
-    return run_preview(args, diagnostics, progress, _sync_shot)
+    return run_preview(args, diagnostics, progress, sync_shot)
 
 
 def cmd_specialize(args, diagnostics: Diagnostics, progress: Progress) -> dict:
@@ -677,7 +616,7 @@ def cmd_bake(args, diagnostics: Diagnostics, progress: Progress) -> dict:
     from lightspeed.command_checks import output_path
 
     layer = output_path(args, "--out")  # checked before the command (`check_before_work`)
-    scene = _sync_shot(args.stage, args, diagnostics, progress)
+    scene = sync_shot(args.stage, args, diagnostics, progress)
     settings = bake_settings(args)
     resolution = args.res or scene.render_settings.resolution
     name = bake_name(scene, settings, resolution)

@@ -26,7 +26,7 @@ import sys
 import time
 from typing import Sequence
 
-from lightspeed.cli import _positive_int, _resolution
+from lightspeed.command_options import parse_positive_int, parse_resolution
 
 TARGET_RATIO = 1.2
 EDIT_FACTORS = (1.5, 1 / 1.5)
@@ -41,9 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="folder for the demo shot and its bake")
     parser.add_argument("--stage", help="USD stage (default: build the demo shot in --out)")
     parser.add_argument("--light", default="/World/Lights/Key", help="light to edit")
-    parser.add_argument("--res", type=_resolution, default=(640, 360), help="WxH")
-    parser.add_argument("--samples", type=_positive_int, default=4, help="S x S samples")
-    parser.add_argument("--edits", type=_positive_int, default=20,
+    parser.add_argument("--res", type=parse_resolution, default=(640, 360), help="WxH")
+    parser.add_argument("--samples", type=parse_positive_int, default=4, help="S x S samples")
+    parser.add_argument("--edits", type=parse_positive_int, default=20,
                         help="edits through each path (default 20)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     return parser

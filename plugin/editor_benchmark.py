@@ -24,7 +24,7 @@ import sys
 import time
 from typing import Sequence
 
-from lightspeed.cli import _positive_int, _resolution
+from lightspeed.command_options import parse_positive_int, parse_resolution
 
 SLIDER_TARGET_S = 0.100
 BLOCK_TARGET_S = 0.050
@@ -36,9 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", default="lightspeed-editor-benchmark")
     parser.add_argument("--stage", help="USD stage (default: the demo shot in --out)")
     parser.add_argument("--light", default="/World/Lights/Key")
-    parser.add_argument("--res", type=_resolution, default=(640, 360))
-    parser.add_argument("--samples", type=_positive_int, default=4)
-    parser.add_argument("--steps", type=_positive_int, default=20)
+    parser.add_argument("--res", type=parse_resolution, default=(640, 360))
+    parser.add_argument("--samples", type=parse_positive_int, default=4)
+    parser.add_argument("--steps", type=parse_positive_int, default=20)
     parser.add_argument("--interval", type=float, default=60.0, help="ms between moves")
     parser.add_argument("--json", action="store_true")
     return parser

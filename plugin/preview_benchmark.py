@@ -55,8 +55,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from lightspeed.cli import Progress, _json_default, _positive_int, _resolution, _sync_shot, \
-    build_parser
+from lightspeed.cli import build_parser, sync_shot
+from lightspeed.command_options import Progress, json_default, parse_positive_int, parse_resolution
 from lightspeed.preview_command import DEMO_EDITABLE, LEVEL_NAMES, edit_report, open_preview, \
     timed_levels
 from lightspeed.specialize.diagnostics import Diagnostics, LightspeedError
@@ -95,13 +95,13 @@ def build_benchmark_parser() -> argparse.ArgumentParser:
                              "(default ./lightspeed-benchmark)")
     parser.add_argument("--stage", help="USD stage to benchmark (default: build the demo shot "
                                         "into --out); its bake goes beside it")
-    parser.add_argument("--res", type=_resolution, default=(640, 360),
+    parser.add_argument("--res", type=parse_resolution, default=(640, 360),
                         help="resolution WxH (default 640x360)")
-    parser.add_argument("--samples", type=_positive_int, default=4,
+    parser.add_argument("--samples", type=parse_positive_int, default=4,
                         help="S: S x S visibility samples per pixel (default 4)")
-    parser.add_argument("--edits", type=_positive_int, default=10,
+    parser.add_argument("--edits", type=parse_positive_int, default=10,
                         help="one-light edits per measurement (default 10)")
-    parser.add_argument("--lights", type=_positive_int, default=64,
+    parser.add_argument("--lights", type=parse_positive_int, default=64,
                         help="lights in the many-lights measurement (default 64)")
     parser.add_argument("--light", default=KEY_LIGHT,
                         help=f"the light whose intensity is edited (default {KEY_LIGHT})")
@@ -334,7 +334,7 @@ def run_benchmark(options: argparse.Namespace, diagnostics: Diagnostics,
 
         stage, editable = str(build_demo_stage(options.out)), DEMO_EDITABLE
     args = preview_args(stage, options.res, options.samples)
-    session, opened = open_preview(args, diagnostics, progress, _sync_shot, editable)
+    session, opened = open_preview(args, diagnostics, progress, sync_shot, editable)
     report: dict[str, Any] = {
         "stage": os.path.abspath(stage), "bake": opened["bake"], "layer": opened["layer"],
         "previous_bake": opened["previous"], "gl_renderer": opened["gl_renderer"],
@@ -483,7 +483,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     report["seconds"] = time.perf_counter() - start
     report["warnings"] = [str(w) for w in diagnostics.warnings]
     if options.json:
-        print(json.dumps({"ok": True, **report}, default=_json_default))
+        print(json.dumps({"ok": True, **report}, default=json_default))
     else:
         print(format_report(report))
         for w in report["warnings"]:

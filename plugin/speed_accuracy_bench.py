@@ -72,10 +72,10 @@ def reference_render(stage: str, resolution, samples: int, out_dir: str,
     ray-traced shadows, written to ``out_dir`` for `lightspeed compare`."""
     from lightspeed.bake.image_output import write_exr
     from lightspeed.bake.reference_render import render_reference
-    from lightspeed.cli import _sync_shot, reference_settings
+    from lightspeed.cli import sync_shot, reference_settings
 
     args = _shot_args(stage, resolution, samples)
-    scene = _sync_shot(stage, args, diagnostics, progress)
+    scene = sync_shot(stage, args, diagnostics, progress)
     clock = time.perf_counter()
     result = render_reference(scene, reference_settings(args, shadows=True), diagnostics,
                               progress)
@@ -269,7 +269,7 @@ def run_bench(stage: str, *, resolution, samples: list[int], shading_rates: list
     """Every measurement of the module docstring: the report as a dict."""
     from lightspeed.bake.bake_pipeline import bake_shot
     from lightspeed.bake.scene_requirements import scene_requirements
-    from lightspeed.cli import _sync_shot, bake_settings
+    from lightspeed.cli import sync_shot, bake_settings
     from lightspeed.delegate.preview_session import PreviewSession
 
     reference, reference_seconds, reference_exr = reference_render(
@@ -282,7 +282,7 @@ def run_bench(stage: str, *, resolution, samples: list[int], shading_rates: list
     for n, (s, rate) in enumerate((s, r) for s in samples for r in shading_rates):
         progress(f"S{s} r{rate:g}", n / cells)
         args = _shot_args(stage, resolution, s, rate)
-        scene = _sync_shot(stage, args, diagnostics, progress)
+        scene = sync_shot(stage, args, diagnostics, progress)
         clock = time.perf_counter()
         bake, _ = bake_shot(scene, bake_settings(args), diagnostics)
         bake_seconds = time.perf_counter() - clock

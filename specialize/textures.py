@@ -476,7 +476,7 @@ def _png_unfilter(data: np.ndarray, h: int, w: int, bpp: int) -> np.ndarray:
         pred = np.select([t == 1, t == 2, t == 3, t == 4], [a, b, (a + b) >> 1, paeth], 0)
         flat[here] = (filt[y, x] + pred) & 0xFF
     return rec[1:, 1:]
-def _decode_png(blob: bytes) -> tuple[np.ndarray, int]:
+def decode_png(blob: bytes) -> tuple[np.ndarray, int]:
     """Decode a non-palette PNG of bit depth 8 or 16 with numpy and zlib.
 
     Returns (uint8 or uint16 array (h, w, c), bit depth).  Pillow reduces
@@ -646,7 +646,7 @@ class _ImageFile:
 
 
 class _Png16File(_ImageFile):
-    """A 16-bit PNG, decoded by `_decode_png` (Pillow reduces 16-bit colour
+    """A 16-bit PNG, decoded by `decode_png` (Pillow reduces 16-bit colour
     PNGs to 8 bits)."""
 
     def __init__(self, path: str, head: bytes):
@@ -663,7 +663,7 @@ class _Png16File(_ImageFile):
 
     def decode(self) -> None:
         with open(self.path, "rb") as fh:
-            self._image, _depth = _decode_png(fh.read())
+            self._image, _depth = decode_png(fh.read())
         self.info = replace(self.info, channels=int(self._image.shape[2]))
 
     def rows(self, y0: int, y1: int) -> np.ndarray:

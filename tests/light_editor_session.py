@@ -18,7 +18,7 @@ import numpy as np
 KEY = "/World/Lights/Key"
 
 
-def _rgb(qimage) -> np.ndarray:
+def framebuffer_rgb(qimage) -> np.ndarray:
     """A QImage's pixels as (h, w, 3) uint8."""
     from PySide6.QtGui import QImage
 
@@ -86,13 +86,13 @@ def main(stage: str, out: str, width: int, height: int) -> None:
         time.sleep(0.01)
     app.processEvents()
     images["reference"] = window.viewport.reference
-    images["wipe"] = _rgb(window.viewport.grabFramebuffer())
+    images["wipe"] = framebuffer_rgb(window.viewport.grabFramebuffer())
     window.compare.setCurrentText("heat map")
     app.processEvents()
-    images["heat_map"] = _rgb(window.viewport.grabFramebuffer())
+    images["heat_map"] = framebuffer_rgb(window.viewport.grabFramebuffer())
     window.compare.setCurrentText("preview")
     app.processEvents()
-    images["preview_shown"] = _rgb(window.viewport.grabFramebuffer())
+    images["preview_shown"] = framebuffer_rgb(window.viewport.grabFramebuffer())
     action(window, "save")
     window.close()
     again = build_editor(stage, resolution=(width, height), samples=1)

@@ -163,8 +163,8 @@ def test_an_unknown_node_falls_back_to_the_universal_output_with_one_warning(tmp
 def test_render_bake_and_preview_commands_report_no_fallback(capsys, shot_path, tmp_path):
     for args in (["render", str(shot_path), "--samples", "1", "--out", str(tmp_path / "r.exr")],
                  ["bake", str(shot_path), "--samples", "1", "--edit", SWITCH],
-                 ["preview", str(shot_path), "--samples", "1", "--edit", SWITCH, "--set", f"{SWITCH}=0",
-                  "--out", str(tmp_path / "p.exr")],
+                 ["preview", str(shot_path), "--samples", "1", "--edit", SWITCH,
+                  "--set", f"{SWITCH}=0", "--out", str(tmp_path / "p.exr")],
                  ["specialize", str(shot_path), "--edit", SWITCH,
                   "--out", str(tmp_path / "glsl")]):
         code = main([*args, "--json"])

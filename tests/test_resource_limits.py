@@ -31,7 +31,7 @@ from lightspeed.bake.memory_estimate import (GIB, MIB, MachineMemory, MemoryLimi
 from lightspeed.bake.pixel_filter import PixelFilter
 from lightspeed.bake.reference_render import ReferenceSettings
 from lightspeed.bake.shot_bake import BakeSettings
-from lightspeed.cli import _sync_shot, bake_settings, build_parser, reference_settings
+from lightspeed.cli import sync_shot, bake_settings, build_parser, reference_settings
 from lightspeed.delegate.scene_sync import sync_stage
 from lightspeed.specialize.diagnostics import Diagnostics
 
@@ -89,7 +89,7 @@ def cli_estimate(command: str, stage: Path, *options: str):
     """The estimate for the settings ``lightspeed COMMAND STAGE OPTIONS``
     parses to, of the scene it syncs."""
     args = build_parser().parse_args([command, str(stage), *options])
-    scene = _sync_shot(str(stage), args, Diagnostics(), lambda *_: None)
+    scene = sync_shot(str(stage), args, Diagnostics(), lambda *_: None)
     if command == "render":
         return estimate_render_memory(scene, reference_settings(args, shadows=True))
     if command == "preview":

@@ -143,14 +143,14 @@ def test_a_second_preview_of_the_same_bake_compiles_nothing(shot, tmp_path):
 
 FIRST_IMAGE_SCRIPT = textwrap.dedent('''
     import json, sys
-    from lightspeed.cli import _sync_shot, build_parser
+    from lightspeed.cli import sync_shot, build_parser
     from lightspeed.graph.gl_context import shader_cache_entries
     from lightspeed.preview_command import open_preview
     from lightspeed.specialize.diagnostics import Diagnostics
 
     args = build_parser().parse_args(["preview", sys.argv[1], "--samples", sys.argv[2],
                                       "--no-bake"])
-    session, report = open_preview(args, Diagnostics(), lambda phase, fraction: None, _sync_shot)
+    session, report = open_preview(args, Diagnostics(), lambda phase, fraction: None, sync_shot)
     counts = {"opened": shader_cache_entries(settle=True)}
     with session:
         session.render_level("coarse")
@@ -192,13 +192,13 @@ def test_opening_compiles_the_first_images_programs_and_their_machine_code(shot,
 
 SPECS_SCRIPT = textwrap.dedent('''
     import json, sys
-    from lightspeed.cli import _sync_shot, build_parser
+    from lightspeed.cli import sync_shot, build_parser
     from lightspeed.preview_command import open_preview
     from lightspeed.specialize.diagnostics import Diagnostics
 
     args = build_parser().parse_args(["preview", sys.argv[1], "--samples", sys.argv[2],
                                       "--no-bake"])
-    session, _ = open_preview(args, Diagnostics(), lambda phase, fraction: None, _sync_shot)
+    session, _ = open_preview(args, Diagnostics(), lambda phase, fraction: None, sync_shot)
     with session:
         print(json.dumps([spec.to_json() for spec in session.graph.program_specs()]))
 ''')
@@ -264,14 +264,14 @@ def test_the_compile_progress_reaches_the_command_lines_progress_bar(shot, tmp_p
 
 
 def test_open_preview_reports_each_program_as_it_compiles(shot):
-    from lightspeed.cli import _sync_shot, build_parser
+    from lightspeed.cli import sync_shot, build_parser
     from lightspeed.preview_command import open_preview
     from lightspeed.specialize.diagnostics import Diagnostics
 
     heard: list[tuple[str, float]] = []
     args = build_parser().parse_args(["preview", str(shot), "--samples", SAMPLES, "--no-bake"])
     session, report = open_preview(args, Diagnostics(), lambda p, f: heard.append((p, f)),
-                                   _sync_shot)
+                                   sync_shot)
     with session:
         compiled = [(p, f) for p, f in heard if p == "compiling"]
         fractions = [f for _, f in compiled]

@@ -34,7 +34,7 @@ from PIL import Image
 
 from lightspeed import preview_command, speed_accuracy_bench as bench
 from lightspeed.bake.bake_pipeline import bake_shot
-from lightspeed.cli import Progress, _sync_shot, bake_settings, main
+from lightspeed.cli import Progress, sync_shot, bake_settings, main
 from lightspeed.delegate.preview_session import PreviewSession
 from lightspeed.preview_benchmark import MANY_LIGHTS_TARGET_RATIO
 from lightspeed.speed_accuracy_bench import ERROR_TIE, LEVEL_NAMES, pareto_front
@@ -190,7 +190,7 @@ def work(tiny_stage):
     (the light-independent term and one pass of every light)."""
     diagnostics = Diagnostics()
     args = bench._shot_args(str(tiny_stage), RESOLUTION, 1, 1.0)
-    scene = _sync_shot(str(tiny_stage), args, diagnostics, Progress(enabled=False))
+    scene = sync_shot(str(tiny_stage), args, diagnostics, Progress(enabled=False))
     baked, _ = bake_shot(scene, bake_settings(args), diagnostics)
     with PreviewSession(scene, baked, diagnostics=diagnostics, shadows=True) as session, \
             pytest.MonkeyPatch.context() as patch:

@@ -18,7 +18,7 @@ from lightspeed.specialize.diagnostics import Diagnostics, InputError
 from lightspeed.specialize.textures import (
     Texture,
     TextureCache,
-    _decode_png,
+    decode_png,
     linear_to_srgb,
     load_texture,
     sample_texture,
@@ -556,7 +556,7 @@ def test_16bit_png_decoder_undoes_every_filter_type(tmp_path, filters):
     img = np.random.default_rng(7).integers(0, 65536, size=(9, 11, 3), dtype=np.uint16)
     path = tmp_path / "f.png"
     write_png(path, img, filters=filters)
-    decoded, depth = _decode_png(path.read_bytes())
+    decoded, depth = decode_png(path.read_bytes())
     assert depth == 16
     np.testing.assert_array_equal(decoded, img)
 
@@ -565,7 +565,7 @@ def test_16bit_png_decoder_reads_adam7_interlacing(tmp_path):
     img = np.random.default_rng(8).integers(0, 65536, size=(13, 10, 4), dtype=np.uint16)
     path = tmp_path / "i.png"
     write_png(path, img, filters=(4, 3, 1), interlace=True)
-    np.testing.assert_array_equal(_decode_png(path.read_bytes())[0], img)
+    np.testing.assert_array_equal(decode_png(path.read_bytes())[0], img)
 
 
 @pytest.mark.parametrize("mode, channels", [("L", 1), ("LA", 2), ("RGB", 3), ("RGBA", 4)])
@@ -575,7 +575,7 @@ def test_png_decoder_agrees_with_pillow_on_pillow_written_8bit_files(tmp_path, m
     img[:8] //= 16  # smoother rows make Pillow pick Sub/Up/Paeth filters
     path = tmp_path / "p.png"
     Image.fromarray(img[:, :, 0] if channels == 1 else img, mode).save(path)
-    decoded, depth = _decode_png(path.read_bytes())
+    decoded, depth = decode_png(path.read_bytes())
     assert depth == 8
     np.testing.assert_array_equal(decoded, np.asarray(Image.open(path)).reshape(img.shape))
 

@@ -58,7 +58,7 @@ def _wait(app, done, what: str, timeout: float = 300.0) -> None:
 def rebake_session(stage: str, out: str, width: int, height: int) -> None:
     """The scripted session: writes OUT/rebake.npz (viewport grabs) and
     OUT/rebake.json (status lines and facts)."""
-    from light_editor_session import _rgb
+    from light_editor_session import framebuffer_rgb
 
     from lightspeed.light_editor import build_editor, require_qt, set_default_surface_format
 
@@ -82,7 +82,7 @@ def rebake_session(stage: str, out: str, width: int, height: int) -> None:
         return window.status.text()
 
     def grab() -> np.ndarray:
-        return _rgb(viewport.grabFramebuffer())
+        return framebuffer_rgb(viewport.grabFramebuffer())
 
     _wait(app, converged, "the first bake")
     delegate = viewport.delegate
