@@ -154,9 +154,9 @@ class LevelCache:
         self.ctx = ctx
         self.texels = texels
         self.size = (RADIANCE_WIDTH, pot_rows(texels, RADIANCE_WIDTH))
-        self.base, self.base_fbo = self._target()
-        self.drift, self.drift_fbo = self._target()
-        self.total, self.total_fbo = self._target()
+        self.base, self.base_fbo = self.new_target()
+        self.drift, self.drift_fbo = self.new_target()
+        self.total, self.total_fbo = self.new_target()
         self.base_members: dict[str, str] = {}
         self.base_states: dict[str, PreviewLight] = {}
         self.material_hashes: dict[int, str] = {}
@@ -192,14 +192,15 @@ class LevelCache:
         excess, allowed = self.drift_state()
         return excess > allowed
 
-    def _target(self) -> tuple[Any, Any]:
+    def new_target(self) -> tuple[Any, Any]:
+        """A cleared RGBA32F texture of the level's size and its framebuffer."""
         tex = self.ctx.texture(self.size, 4, dtype="f4")
         fbo = self.ctx.framebuffer(color_attachments=[tex])
         fbo.clear(0.0, 0.0, 0.0, 0.0)
         return tex, fbo
 
     def new_active(self, light: PreviewLight) -> _ActiveLight:
-        tex, fbo = self._target()
+        tex, fbo = self.new_target()
         entry = _ActiveLight(tex, fbo, light.content_hash, light)
         self.active[light.path] = entry
         return entry
@@ -690,6 +691,17 @@ class PreviewGraph:
         self._version += 1
 
     # ------------------------------------------------------------ render
+    @property
+    def version(self) -> int:
+        """Bumped by every change that can alter an image (a light, a
+        parameter, exposure, shadows): a host redraws when it moves."""
+        return self._version
+
+    def level_image(self, name: str) -> Any:
+        """The GPU texture holding level ``name``'s resolved image (valid
+        after `render_level(name)`), for a host's own display pass."""
+        return self.levels[name].resolve.image
+
     @_in_context
     def render_level(self, name: str) -> np.ndarray:
         """Level ``name`` brought up to date and resolved: (h, w, 4)."""
@@ -745,9 +757,9 @@ class PreviewGraph:
             self._display_key = key
             # Exposure is in the resolve; the first run generates the code.
             self.log.first_draw(record, lambda: self._display.run(
-                self.levels[name].resolve.image))
+                self.level_image(name)))
         else:
-            self._display.run(self.levels[name].resolve.image)
+            self._display.run(self.level_image(name))
         return self._display.read_rgb8()
 
     @_in_context
@@ -771,7 +783,7 @@ class PreviewGraph:
             if group is not None and group.state == state:
                 continue
             if group is None:
-                texture, fbo = lv.cache._target()
+                texture, fbo = lv.cache.new_target()
                 group = groups[key] = _LightGroup(texture, fbo, (), np.zeros(0))
             group.fbo.clear(0.0, 0.0, 0.0, 0.0)
             if light is None:

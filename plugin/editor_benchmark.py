@@ -79,7 +79,7 @@ def run(options: argparse.Namespace) -> dict:
     slider.sliderPressed.emit()
     start = slider.value()
     for step in range(options.steps):
-        version = viewport.delegate.session.graph._version
+        version = viewport.delegate.session.graph.version
         moved = time.perf_counter()
         slider.setValue(start + 5 * (step + 1) if start < 900 else start - 5 * (step + 1))
         # The first paint of this edit: a graph version after the move's.

@@ -351,7 +351,7 @@ def build_editor(stage_path: str, *, camera: str | None = None,
             if session is not None and self.render_pass.executions > executions:
                 self._frame_session = session  # its level is rendered: paintable
             shown = None if session is None or session is not self._frame_session else \
-                (id(session), self.render_pass.level, session.graph._version)
+                (id(session), self.render_pass.level, session.graph.version)
             if shown is not None and shown != self._shown:
                 self._shown = shown  # repaint only a new image (settings repaint themselves)
                 self.update()
@@ -397,7 +397,7 @@ def build_editor(stage_path: str, *, camera: str | None = None,
             self.quad["u_gamma"] = float(self.gamma)
             self.vao.render(self.ctx.TRIANGLE_STRIP, vertices=4)
             if live:
-                self.frame_shown.emit(self.render_pass.level, session.graph._version)
+                self.frame_shown.emit(self.render_pass.level, session.graph.version)
 
         def _display_texture(self, session):
             from lightspeed.graph.display_transform import DisplayTransform
@@ -410,8 +410,8 @@ def build_editor(stage_path: str, *, camera: str | None = None,
                                                  self.ocio["display"] or None,
                                                  self.ocio["view"] or None)
                 self._display_key = key
-            level = session.graph.levels[self.render_pass.level]
-            self._display.run(level.resolve.image, 2.0 ** self.exposure)
+            self._display.run(session.graph.level_image(self.render_pass.level),
+                              2.0 ** self.exposure)
             if self.compare_mode == "preview" or self.reference is None or \
                     self.reference.shape[:2] != (session.bake.height, session.bake.width):
                 return self._display.texture  # (a reference of an earlier bake's size: none)

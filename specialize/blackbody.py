@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["blackbody_rgb"]
+__all__ = ["blackbody_rgb", "TABLE_RGB", "TABLE_SLOPE", "TABLE_STEP"]
 
 T_MIN = 1000.0
 T_MAX = 10000.0
-_STEP = 100.0
+TABLE_STEP = 100.0
 
 # Generated from pxr.UsdLux.BlackbodyTemperatureAsRgb (usd-core 26.11).
 # Columns: kelvin, r, g, b, dr/dK, dg/dK, db/dK; slopes are central
@@ -122,8 +122,8 @@ _TABLE = np.array([
     (9900, 0.87390476, 0.99465269, 1.42426908, -2.51233578e-05, 4.02331352e-07, 6.98268414e-05),
     (10000, 0.87184131, 0.99468791, 1.42999589, -1.57356262e-05, 2.98023224e-07, 4.33921814e-05),
 ], np.float64)
-_RGB = _TABLE[:, 1:4]
-_SLOPE = _TABLE[:, 4:7] * _STEP  # per table step, as the Hermite basis wants
+TABLE_RGB = _TABLE[:, 1:4]
+TABLE_SLOPE = _TABLE[:, 4:7] * TABLE_STEP  # per table step, as the Hermite basis wants
 
 
 def blackbody_rgb(temperature_kelvin: np.ndarray | float) -> np.ndarray:
@@ -133,12 +133,12 @@ def blackbody_rgb(temperature_kelvin: np.ndarray | float) -> np.ndarray:
     clamp too.  NaN input gives NaN: rejecting it is the caller's job.
     """
     t = np.clip(np.asarray(temperature_kelvin, np.float64), T_MIN, T_MAX)
-    x = (t - T_MIN) / _STEP
+    x = (t - T_MIN) / TABLE_STEP
     i = np.clip(np.floor(np.nan_to_num(x)).astype(np.int64), 0, len(_TABLE) - 2)
     u = (x - i)[..., None]
     u2 = u * u
     u3 = u2 * u
-    rgb = ((2 * u3 - 3 * u2 + 1) * _RGB[i] + (u3 - 2 * u2 + u) * _SLOPE[i]
-           + (-2 * u3 + 3 * u2) * _RGB[i + 1] + (u3 - u2) * _SLOPE[i + 1])
+    rgb = ((2 * u3 - 3 * u2 + 1) * TABLE_RGB[i] + (u3 - 2 * u2 + u) * TABLE_SLOPE[i]
+           + (-2 * u3 + 3 * u2) * TABLE_RGB[i + 1] + (u3 - u2) * TABLE_SLOPE[i + 1])
     # The Hermite segments may dip a hair below zero where blue leaves 0 (USD clamps there too).
     return np.maximum(rgb, 0.0).astype(np.float32)

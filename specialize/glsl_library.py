@@ -199,8 +199,8 @@ vec2 ls_sample_2d(int seed, int k, int count, int salt) {
 
 
 def _blackbody_snippet() -> str:
-    rgb = np.asarray(blackbody._RGB, np.float64)
-    slope = np.asarray(blackbody._SLOPE, np.float64)
+    rgb = np.asarray(blackbody.TABLE_RGB, np.float64)
+    slope = np.asarray(blackbody.TABLE_SLOPE, np.float64)
     n = len(rgb)
 
     def table(name: str, rows: np.ndarray) -> str:
@@ -209,13 +209,13 @@ def _blackbody_snippet() -> str:
         return f"const vec3 {name}[{n}] = vec3[{n}](\n    {entries});"
 
     return f"""// blackbody.blackbody_rgb: cubic Hermite through pxr's table every
-// {blackbody._STEP:g} K (slopes per table step), clamped to
+// {blackbody.TABLE_STEP:g} K (slopes per table step), clamped to
 // {blackbody.T_MIN:g}..{blackbody.T_MAX:g} K.
 {table("LS_BB_RGB", rgb)}
 {table("LS_BB_SLOPE", slope)}
 vec3 ls_blackbody(float kelvin) {{
     float x = (clamp(kelvin, {glsl_float(blackbody.T_MIN)}, {glsl_float(blackbody.T_MAX)})
-               - {glsl_float(blackbody.T_MIN)}) / {glsl_float(blackbody._STEP)};
+               - {glsl_float(blackbody.T_MIN)}) / {glsl_float(blackbody.TABLE_STEP)};
     int i = clamp(int(floor(x)), 0, {n - 2});
     float u = x - float(i);
     float u2 = u * u;

@@ -44,3 +44,49 @@ def test_the_check_sees_a_private_import(tmp_path):
     (tmp_path / "plugin" / "probe.py").write_text(
         "from lightspeed.cli import _not_public\nfrom os import _exit\n", encoding="utf-8")
     assert private_imports(tmp_path, ("plugin",)) == ["plugin/probe.py:1 imports _not_public"]
+
+
+def defined_private_names(tree: ast.AST) -> set[str]:
+    """The ``_names`` a module defines: functions, classes, assigned
+    attributes (``self._x = ...``) and assigned names."""
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            names.add(node.name)
+        elif isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store):
+            names.add(node.attr)
+        elif isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+            names.add(node.id)
+        elif isinstance(node, ast.arg):
+            names.add(node.arg)
+    return {n for n in names if n.startswith("_")}
+
+
+def private_attribute_reads(root: Path = ROOT, folders=PACKAGES[:-1]) -> list[str]:
+    """``obj._name`` where no code of the same module defines ``_name``: a
+    reach into another module's private state (``session.graph._version``)."""
+    found = []
+    for folder in folders:
+        for path in sorted((root / folder).rglob("*.py")):
+            tree = ast.parse(path.read_text(encoding="utf-8"))
+            own = defined_private_names(tree)
+            for node in ast.walk(tree):
+                if (isinstance(node, ast.Attribute) and node.attr.startswith("_")
+                        and not node.attr.startswith("__") and node.attr not in own):
+                    found.append(f"{path.relative_to(root)}:{node.lineno} reads "
+                                 f"{ast.unparse(node.value)}.{node.attr}")
+    return found
+
+
+def test_no_module_reads_another_modules_private_attributes():
+    assert private_attribute_reads() == []
+
+
+def test_the_check_sees_a_private_attribute_read(tmp_path):
+    (tmp_path / "plugin").mkdir()
+    (tmp_path / "plugin" / "probe.py").write_text(
+        "class Own:\n    def __init__(self):\n        self._mine = 1\n\n"
+        "def f(session, other):\n    return session.graph._version + other._mine\n",
+        encoding="utf-8")
+    assert private_attribute_reads(tmp_path, ("plugin",)) == [
+        "plugin/probe.py:6 reads session.graph._version"]
