@@ -520,36 +520,39 @@ def viewdirection(c: NodeCall) -> Outputs:
 # texture2d: image
 # --------------------------------------------------------------------------
 
-def _file_color_space(c: NodeCall) -> str:
-    """Our texture decoding for the image's file colour space (colour
-    outputs only; MaterialX manages no other type)."""
+def _file_color_space(c: NodeCall) -> tuple[str, Any]:
+    """How the image's file colour space is decoded (colour outputs only;
+    MaterialX manages no other type): our texture decoding, and the
+    MaterialX transform to apply after the lookup (None: nothing more).
+    ``srgb_texture``/``lin_rec709``/``raw`` are decoded by our texture
+    code; any other space by MaterialX's own cmlib transform to the
+    scene-linear lin_rec709 (``ND_<space>_to_lin_rec709_<type>``: acescg,
+    adobergb, displayp3, the gamma spaces...) on raw texels."""
     if c.definition.output_type not in ("color3", "color4"):
-        return "raw"
+        return "raw", None
     space = c.tokens.get("file.colorspace", "")
     decoding = FILE_COLOR_SPACES.get(space)
-    if decoding is None:
-        if _library_transform(c, space) is not None:
-            return "raw"  # decoded after the lookup by MaterialX's own transform
-        c.warn("unsupported-colorspace", f"file colour space {space!r} is not supported; "
-                                         "reading the texture as raw")
-        return "raw"
-    return decoding
-
-
-def _library_transform(c: NodeCall, space: str):
-    """MaterialX's own colour transform from ``space`` to the scene-linear
-    lin_rec709 (the cmlib node graphs ``ND_<space>_to_lin_rec709_<type>``:
-    acescg, adobergb, displayp3, the gamma spaces...), or None."""
+    if decoding is not None:
+        return decoding, None
     from .materialx_frontend import definition_support
     from .materialx_library import node_definition
 
-    if not space or c.definition.output_type not in ("color3", "color4"):
-        return None
     name = f"ND_{space}_to_lin_rec709_{c.definition.output_type}"
-    definition = node_definition(name)
-    if definition is None or definition_support(name) is not None:
-        return None
-    return definition
+    if node_definition(name) is not None and definition_support(name) is None:
+        return "raw", node_definition(name)
+    c.warn("unsupported-colorspace", f"file colour space {space!r} is not supported; "
+                                     "reading the texture as raw")
+    return "raw", None
+
+
+def _color_managed(c: NodeCall, value: Expr, transform: Any) -> Expr:
+    """As MaterialX's colour management does: the node's looked-up value,
+    then the space's transform node (expanded from the library's graph)."""
+    if transform is None:
+        return value
+    from .materialx_frontend import lower_node
+
+    return lower_node(c.ctx, transform, {"in": value}, {}, f"{c.path}:colorspace")["out"]
 
 
 def _wrap_mode(c: NodeCall, name: str) -> str:
@@ -618,7 +621,7 @@ def image(c: NodeCall) -> Outputs:
     """mx_image_*: the texture at ``texcoord``; ``default`` where the file
     cannot be read, and the border colour of "constant" address modes."""
     file = _token(c, "file")
-    space = _file_color_space(c)
+    space, transform = _file_color_space(c)
     filtering = _token(c, "filtertype") or "linear"
     wrap_u, wrap_v = _wrap_mode(c, "uaddressmode"), _wrap_mode(c, "vaddressmode")
     uv = c.inputs["texcoord"]
@@ -638,13 +641,7 @@ def image(c: NodeCall) -> Outputs:
         # add the default for the filter weight that fell outside.
         coverage = _border_coverage(file, uv, wrap_u, wrap_v, space, texel)
         value = value + (1.0 - coverage) * default
-    transform = _library_transform(c, c.tokens.get("file.colorspace", ""))
-    if transform is not None and FILE_COLOR_SPACES.get(c.tokens["file.colorspace"]) is None:
-        # As MaterialX's colour management does: the filtered lookup, then
-        # the space's transform node (expanded from the library's graph).
-        from .materialx_frontend import lower_node
-
-        value = lower_node(c.ctx, transform, {"in": value}, {}, f"{c.path}:colorspace")["out"]
+    value = _color_managed(c, value, transform)
     valid = call("texture_valid", file, space)
     return _out(c, select(valid, value, default))
 
@@ -776,7 +773,8 @@ def hextiledimage(c: NodeCall) -> Outputs:
     """mx_hextiledimage_color3/4: three randomly rotated, scaled and offset
     lookups per point on a hexagonal tiling, blended by their barycentric
     weights sharpened by luminance (``falloffcontrast``) and ``falloff``."""
-    texels, tiles, _ = _hex_lookups(c, _file_color_space(c), _rgba(c.inputs["default"]))
+    space, transform = _file_color_space(c)
+    texels, tiles, _ = _hex_lookups(c, space, _rgba(c.inputs["default"]))
     rgb = [call("xyz", t) for t in texels]
     luma = c.inputs["lumacoeffs"]
     cw = call("make_float3", *(dot(x, luma) for x in rgb))
@@ -788,7 +786,7 @@ def hextiledimage(c: NodeCall) -> Outputs:
         aw = _hex_blend_weights(Const((1.0, 1.0, 1.0), FLOAT3), tiles, falloff)
         alpha = aw[0] * texels[0][3] + aw[1] * texels[1][3] + aw[2] * texels[2][3]
         colour = _float4(colour, alpha)
-    return _out(c, colour)
+    return _out(c, _color_managed(c, colour, transform))
 
 
 def _axis_rotation(axis: Expr, angle: Expr, v: Expr) -> Expr:

@@ -232,7 +232,8 @@ def test_the_usd_wg_materialx_texture_coordinate_test_maps_like_its_preview_surf
 def test_an_image_in_acescg_is_decoded_by_materialx_s_own_colour_transform(tmp_path):
     """A file colour space with no decoding of ours goes through MaterialX's
     cmlib transform to lin_rec709 after the lookup, as MaterialX's colour
-    management does: the ACEScg (AP1) to Rec.709 primaries matrix."""
+    management does: the ACEScg (AP1) to Rec.709 primaries matrix - for
+    image and for hextiledimage alike."""
     import dataclasses
 
     from PIL import Image
@@ -247,10 +248,10 @@ def test_an_image_in_acescg_is_decoded_by_materialx_s_own_colour_transform(tmp_p
     file = tmp_path / "flat.png"
     Image.fromarray(np.full((4, 4, 3), (200, 100, 50), np.uint8)).save(file)
 
-    def decoded(space: str):
+    def decoded(space: str, nodedef: str = "ND_image_color3"):
         b = ProgramBuilder("image", "surface")
         diagnostics = Diagnostics()
-        out = lower_node(MaterialGeometry(b, diagnostics), node_definition("ND_image_color3"),
+        out = lower_node(MaterialGeometry(b, diagnostics), node_definition(nodedef),
                          {"texcoord": ir.Const((0.5, 0.5), ir.FLOAT2)},
                          {"file": str(file), "file.colorspace": space})["out"]
         b.output("Ci", out)
@@ -265,6 +266,9 @@ def test_an_image_in_acescg_is_decoded_by_materialx_s_own_colour_transform(tmp_p
                               [-0.13026, 1.14080, -0.01055],
                               [-0.02400, -0.12897, 1.15297]])
     np.testing.assert_allclose(decoded("acescg"), ap1_to_rec709 @ raw, rtol=2e-4, atol=1e-5)
+    # Hex tiling blends copies of a flat texture into itself: the same decoding.
+    np.testing.assert_allclose(decoded("acescg", "ND_hextiledimage_color3"),
+                               ap1_to_rec709 @ raw, rtol=2e-4, atol=1e-5)
 
 
 def test_an_input_the_definition_does_not_have_is_named_and_ignored(tmp_path):
