@@ -221,7 +221,7 @@ def _material_hash(material: Material, globs: tuple[str, ...], root: str,
         nodes.append((node.path, node.shader_id, tuple(inputs)))
     key = (material.path, material.material_id, material.surface, material.displacement,
            tuple(nodes))
-    if any(node.shader_id.startswith("ND_") for node in material.nodes.values()):
+    if material.is_materialx:
         # MaterialX nodes mean what the installed library's definitions say.
         from lightspeed.specialize.materialx_library import library_version
 

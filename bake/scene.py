@@ -30,6 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from lightspeed.specialize.materialx_library import is_materialx_shader
+
 INTERPOLATIONS = ("constant", "uniform", "vertex", "varying", "faceVarying")
 
 LIGHT_TYPES = ("sphere", "rect", "disk", "distant", "dome", "cylinder")
@@ -135,11 +137,16 @@ class ShaderNode:
     inputs: dict[str, ShaderInput]
 
     def texture_inputs(self) -> list[ShaderInput]:
-        """The inputs naming a texture file to read: UsdUVTexture's ``file``,
-        every asset input of a MaterialX node (``image``'s ``file``...)."""
-        return [i for name, i in self.inputs.items() if i.connection is None and (
-            (self.shader_id == "UsdUVTexture" and name == "file")
-            or (self.shader_id.startswith("ND_") and i.type_name == "asset"))]
+        """The unconnected inputs naming a texture file (`reads_texture_file`)."""
+        return [i for name, i in self.inputs.items() if i.connection is None
+                and reads_texture_file(self.shader_id, name, i.type_name)]
+
+
+def reads_texture_file(shader_id: str, input_name: str, type_name: str) -> bool:
+    """Whether a shader input names a texture file to read: UsdUVTexture's
+    ``file``, every asset input of a MaterialX node (``image``'s ``file``...)."""
+    return ((shader_id == "UsdUVTexture" and input_name == "file")
+            or (is_materialx_shader(shader_id) and type_name == "asset"))
 
 
 @dataclass(frozen=True)
@@ -160,6 +167,11 @@ class Material:
     surface: Connection | None
     displacement: Connection | None = None
     fallback_surface: Connection | None = None
+
+    @property
+    def is_materialx(self) -> bool:
+        """Whether any of its shaders is a MaterialX node."""
+        return any(is_materialx_shader(node.shader_id) for node in self.nodes.values())
 
 
 @dataclass(frozen=True)

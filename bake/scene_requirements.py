@@ -54,6 +54,7 @@ import numpy as np
 
 from lightspeed.specialize.diagnostics import LightspeedError
 from lightspeed.specialize.ir import Call
+from lightspeed.specialize.materialx_library import is_materialx_shader
 
 from .deep_framebuffer import BACKGROUND
 from .scene import Material, Mesh, Scene
@@ -131,7 +132,7 @@ def may_be_transparent(mesh: Mesh, material: Material | None) -> bool:
     surface = None
     if material is not None and material.surface is not None:
         surface = material.nodes.get(material.surface.node)
-    if surface is not None and surface.shader_id.startswith("ND_"):
+    if surface is not None and is_materialx_shader(surface.shader_id):
         return not _materialx_opaque(material)
     if surface is None or surface.shader_id != "UsdPreviewSurface":
         opacity = mesh.primvars.get("displayOpacity")

@@ -16,9 +16,11 @@ from typing import Any
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade
 
-from lightspeed.bake.scene import Connection, Material, ShaderInput, ShaderNode, SkippedPrim
+from lightspeed.bake.scene import (Connection, Material, ShaderInput, ShaderNode, SkippedPrim,
+                                   reads_texture_file)
 from lightspeed.specialize.diagnostics import Diagnostics, InputError
-from lightspeed.specialize.materialx_frontend import definition_support
+from lightspeed.specialize.materialx_frontend import MTLX_RENDER_CONTEXT, definition_support
+from lightspeed.specialize.materialx_library import is_materialx_shader
 from lightspeed.specialize.shader_registry import is_supported_shader
 from lightspeed.specialize.textures import probe_texture
 from lightspeed.specialize.usdshade_frontend import connection_cycle, connection_cycle_error
@@ -26,7 +28,6 @@ from lightspeed.specialize.usdshade_frontend import connection_cycle, connection
 from .input_checks import check_finite_value
 
 UNIVERSAL_RENDER_CONTEXT = UsdShade.Tokens.universalRenderContext  # ""
-MTLX_RENDER_CONTEXT = "mtlx"
 # UsdLux's texture input (rect and dome lights): its asset is a texture.
 LIGHT_TEXTURE_INPUT = ".inputs:texture:file"
 
@@ -231,7 +232,7 @@ class MaterialSync:
         shader_id = shader.GetShaderId() or ""
         path = str(shader.GetPath())
         if not is_supported_shader(shader_id) and path not in self.skipped:
-            if shader_id.startswith("ND_"):
+            if is_materialx_shader(shader_id):
                 why = definition_support(shader_id)
                 reason = f"MaterialX node {shader_id!r} is not supported ({why}); the renderer falls back"
             elif shader_id:
@@ -284,9 +285,7 @@ class MaterialSync:
                 )
             producer_path = str(producer.GetPath())
             value = plain_value(producer.Get(time), producer_path, self.diagnostics)
-            reads_texture = (shader_id == "UsdUVTexture" and name == "file") or (
-                shader_id.startswith("ND_") and type_name == "asset")
-            if reads_texture and isinstance(value, str):
+            if reads_texture_file(shader_id, name, type_name) and isinstance(value, str):
                 value = checked_texture(value, producer_path, self.diagnostics,
                                         reader=str(attr.GetPath()))
             # The attribute that holds the value is the one to fix (a

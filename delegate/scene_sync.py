@@ -613,7 +613,7 @@ class _SceneBuilder:
         if normals is None and local.subdivision_scheme != "none":
             normals = smooth_vertex_normals(world, topo)
         points = read_only(world)
-        if any(_reads_materialx(part.material) for part in parts):
+        if any(part.material is not None and part.material.is_materialx for part in parts):
             primvars = {**primvars, **_materialx_geometry(local, world, topo, transforms)}
         for part in parts:
             self._emit(local, part, points, topo, normals, primvars, instance_of, link_path)
@@ -893,11 +893,6 @@ def _rewound(primvar: Primvar) -> Primvar:
 
 def _masked(primvar: Primvar, mask: np.ndarray) -> Primvar:
     return replace(primvar, corner_index=read_only(primvar.corner_index[mask]))
-
-
-def _reads_materialx(material: Material | None) -> bool:
-    return material is not None and any(
-        node.shader_id.startswith("ND_") for node in material.nodes.values())
 
 
 def _materialx_geometry(local: _LocalGprim, world: np.ndarray, topo: Triangulation,

@@ -36,7 +36,8 @@ from .diagnostics import Diagnostics
 from .ir import FLOAT2, Expr, IRType
 from .ir_builder import ProgramBuilder, call, normalize
 from .materialx_library import (VALUE_TYPES, NodeDefinition, definition_of_node,
-                                embed_matrix33, implementation_graph, node_definition)
+                                embed_matrix33, implementation_graph, is_materialx_shader,
+                                node_definition)
 from .materialx_nodes import NodeCall, implementation_for, unsupported_reason
 
 MTLX_RENDER_CONTEXT = "mtlx"
@@ -57,10 +58,6 @@ _GEOMPROPS = {
     "Bworld": ("bitangent", "world"), "Bobject": ("bitangent", "object"),
     "Vworld": ("viewdirection", "world"),
 }
-
-
-def is_materialx_shader(shader_id: str) -> bool:
-    return shader_id.startswith("ND_")
 
 
 # --------------------------------------------------------------------------

@@ -197,9 +197,12 @@ def all_node_definitions() -> tuple[NodeDefinition, ...]:
     return tuple(node_definition(nd.getName()) for nd in library().getNodeDefs())
 
 
-def is_materialx_id(shader_id: str) -> bool:
-    """True for a UsdShade ``info:id`` that names a MaterialX definition."""
-    return shader_id.startswith("ND_") and node_definition(shader_id) is not None
+def is_materialx_shader(shader_id: str) -> bool:
+    """True for a UsdShade ``info:id`` that names a MaterialX node definition
+    (MaterialX's ``ND_`` convention; whether this library has it, and whether
+    we can lower it, are `node_definition` and
+    `materialx_frontend.definition_support`)."""
+    return shader_id.startswith("ND_")
 
 
 def implementation_graph(definition: NodeDefinition) -> Any:
@@ -210,31 +213,17 @@ def implementation_graph(definition: NodeDefinition) -> Any:
 
 
 def definition_of_node(node: Any) -> NodeDefinition | None:
-    """The definition a node inside a library graph (or a document) uses:
-    its explicit ``nodedef`` attribute, else the match by category and types."""
+    """The definition a node inside a library graph uses: its explicit
+    ``nodedef`` attribute, else the library's match by category and types."""
     explicit = node.getNodeDefString()
     if explicit:
         return node_definition(explicit)
     nodedef = node.getNodeDef()
-    if nodedef is None:
-        # Nodes of a standalone document are matched against the library.
-        for candidate in library().getMatchingNodeDefs(node.getCategory()):
-            if candidate.getType() == node.getType() and _inputs_match(candidate, node):
-                return node_definition(candidate.getName())
-        return None
-    return node_definition(nodedef.getName())
-
-
-def _inputs_match(nodedef: Any, node: Any) -> bool:
-    for inp in node.getInputs():
-        declared = nodedef.getActiveInput(inp.getName())
-        if declared is None or (inp.getType() and declared.getType() != inp.getType()):
-            return False
-    return True
+    return None if nodedef is None else node_definition(nodedef.getName())
 
 
 __all__ = ["VALUE_TYPES", "CLOSURE_TYPES", "UNSUPPORTED_TYPES", "NodeInput", "NodeDefinition",
            "embed_matrix33",
            "library", "library_version", "python_value", "node_definition",
-           "all_node_definitions", "is_materialx_id", "implementation_graph",
+           "all_node_definitions", "is_materialx_shader", "implementation_graph",
            "definition_of_node"]

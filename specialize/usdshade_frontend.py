@@ -34,6 +34,7 @@ from . import ir
 from .diagnostics import Diagnostics, InputError
 from .ir import FLOAT, FLOAT2, FLOAT4, Expr, IRType
 from .ir_builder import ProgramBuilder, call
+from .materialx_library import is_materialx_shader
 from .shader_registry import PRIMVAR_READER_IDS
 from .usdshade_nodes import (PREVIEW_SURFACE_INPUTS, PREVIEW_SURFACE_TOKENS,
                              PRIMVAR_READER_TYPES, TRANSFORM2D_INPUTS, UV_TEXTURE_INPUTS,
@@ -65,7 +66,7 @@ def lower_material(material: Any, diagnostics: Diagnostics | None = None) -> Mat
     diagnostics = diagnostics if diagnostics is not None else Diagnostics()
     surface_conn = getattr(material, "surface", None)
     node = material.nodes.get(surface_conn.node) if surface_conn is not None else None
-    if node is not None and node.shader_id.startswith("ND_"):
+    if node is not None and is_materialx_shader(node.shader_id):
         # A MaterialX network (front-end 2); when it cannot be lowered the
         # universal-context output, if the material has one, is the fallback.
         from .materialx_frontend import lower_materialx_material
